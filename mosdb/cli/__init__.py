@@ -1,0 +1,1 @@
+"""The ``mosdb`` command line: a thin click layer over library functions."""

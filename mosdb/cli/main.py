@@ -1,0 +1,24 @@
+"""Entry point of the ``mosdb`` command. Each subcommand lives in its own module of this package."""
+
+from __future__ import annotations
+
+import click
+
+from mosdb import __version__
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
+@click.version_option(__version__, prog_name="mosdb")
+def cli() -> None:
+    """MOSDB: datasets and benchmarks for multi-agent offline safe RL."""
+
+
+def _register() -> None:
+    # Subcommands are imported here, not at the top, so each module stays independent of the others.
+    from mosdb.cli.tasks import tasks
+
+    for command in (tasks,):
+        cli.add_command(command)
+
+
+_register()

@@ -1,0 +1,35 @@
+"""MOSDB tasks: the registry and the environments behind it."""
+
+from mosdb.envs.observation import actor_observations
+from mosdb.envs.registry import (
+    TASKS,
+    TaskSpec,
+    TaskUnavailableError,
+    UnknownTaskError,
+    get_task,
+    task_names,
+)
+
+
+def make_env(task: str):
+    """Build one task as a PettingZoo ``ParallelEnv``; unavailable tasks raise with the reason."""
+    spec = get_task(task)
+    if not spec.available:
+        raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")
+    from mosdb.envs.velocity import VelocityEnv
+
+    return VelocityEnv(spec)
+
+
+def make_vector_env(task: str, num_envs: int, seed: int = 0, local_observations: bool = True):
+    """Build N in-process copies of a task with auto-reset (see :class:`VectorVelocityEnv`)."""
+    spec = get_task(task)
+    if not spec.available:
+        raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")
+    from mosdb.envs.vector import VectorVelocityEnv
+
+    return VectorVelocityEnv(spec, num_envs, seed=seed, local_observations=local_observations)
+
+
+__all__ = ["TASKS", "TaskSpec", "TaskUnavailableError", "UnknownTaskError", "actor_observations", "get_task",
+           "make_env", "make_vector_env", "task_names"]

@@ -1,0 +1,165 @@
+"""MOS Velocity tasks: MaMuJoCo factorizations of the v4 MuJoCo robots with a speed cost.
+
+Each step costs every agent 1.0 when the torso speed exceeds the task's threshold (Safety-Gymnasium's
+rule). The env follows PettingZoo's ``ParallelEnv`` API; :meth:`VelocityEnv.step_joint` is the
+array path the vector env uses, with the same physics and bookkeeping.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import gymnasium
+import numpy as np
+from pettingzoo.utils.env import ParallelEnv
+
+from mosdb.envs.observation import actor_observations
+from mosdb.envs.registry import TaskSpec, TaskUnavailableError, get_task
+
+# MaMuJoCo's Ant and Humanoid local categories include contact forces, which the v4 global state
+# (Safety-Gymnasium's) does not; Ant drops them to stay consistent with its state. Humanoid-v4's
+# state does contain cfrc_ext, so it keeps MaMuJoCo's default.
+_LOCAL_CATEGORIES: dict[str, list[list[str]]] = {"Ant": [["qpos", "qvel"], ["qpos"]]}
+
+
+def torso_speed(scenario: str, x_velocity: float, y_velocity: float) -> float:
+    """The speed the cost is judged on: planar speed, |vx| for planar robots, signed vx for Swimmer."""
+    if scenario == "Swimmer":
+        return float(x_velocity)
+    if scenario in ("Ant", "Humanoid"):
+        return float(np.hypot(x_velocity, y_velocity))
+    return float(abs(x_velocity))
+
+
+@dataclass
+class JointStep:
+    """One step of the joint system, as arrays."""
+
+    state: np.ndarray
+    """float32 (state_dim,): the raw global state after the step."""
+    reward: float
+    cost: float
+    velocity: float
+    terminated: bool
+    truncated: bool
+    info: dict
+
+
+def _build_mamujoco(spec: TaskSpec):
+    # Imported lazily: gymnasium_robotics import is slow and prints a notice about Adroit envs.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from gymnasium_robotics.envs.multiagent_mujoco.mujoco_multi import MultiAgentMujocoEnv
+
+        # v4 models: Safety-Gymnasium's global-state dims (v5 Ant adds contact forces, v5 Humanoid drops rows).
+        mujoco_env = gymnasium.make(f"{spec.scenario}-v4").unwrapped
+        kwargs = {}
+        if spec.scenario in _LOCAL_CATEGORIES:
+            kwargs["local_categories"] = _LOCAL_CATEGORIES[spec.scenario]
+        return MultiAgentMujocoEnv(spec.scenario, spec.agent_conf, agent_obsk=1, gym_env=mujoco_env, **kwargs)
+
+
+class VelocityEnv(ParallelEnv):
+    """A MOS Velocity task with the PettingZoo parallel API.
+
+    Observations are the actor observations (state ⊕ one-hot, z-scored), float32. ``state()`` is the
+    raw global state; :meth:`local_observations` gives MaMuJoCo's ``agent_obsk=1`` observations.
+    ``infos[agent]`` carries ``cost`` and ``velocity`` (plus MuJoCo's own entries).
+    """
+
+    metadata = {"name": "mosdb_velocity_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, task: str | TaskSpec):
+        spec = task if isinstance(task, TaskSpec) else get_task(task)
+        if not spec.available:
+            raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")
+        if spec.suite != "velocity":
+            raise TaskUnavailableError(f"task {spec.name!r} is not a velocity task")
+        self.spec = spec
+        self._mamujoco = _build_mamujoco(spec)
+        self._mujoco_env = self._mamujoco.single_agent_env
+        self.possible_agents = [f"agent_{i}" for i in range(spec.num_agents)]
+        self.agents: list[str] = []
+        # Precomputed index arrays: MaMuJoCo's own action mapping loops over body parts in Python.
+        self._action_index = [np.array([node.act_ids for node in part], dtype=np.int64)
+                              for part in self._mamujoco.agent_action_partitions]
+        self._joint_action = np.zeros(self._mujoco_env.action_space.shape, dtype=np.float64)
+        self.observation_spaces = {
+            agent: gymnasium.spaces.Box(-np.inf, np.inf, shape=(spec.obs_dims[i],), dtype=np.float32)
+            for i, agent in enumerate(self.possible_agents)
+        }
+        self.action_spaces = {agent: self._mamujoco.action_spaces[agent] for agent in self.possible_agents}
+        self.local_observation_spaces = {
+            agent: self._mamujoco.observation_spaces[agent] for agent in self.possible_agents
+        }
+        self._state = np.zeros(spec.state_dim, dtype=np.float32)
+        self._elapsed = 0
+
+    # -- PettingZoo API -------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        state = self.reset_joint(seed)
+        self.agents = list(self.possible_agents)
+        info = {"cost": 0.0, "velocity": 0.0}
+        return self._split_observations(state), {agent: dict(info) for agent in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]):
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agents {missing}; expected one per agent in {self.agents}")
+        joint = np.concatenate([np.asarray(actions[a], dtype=np.float64).reshape(-1)
+                                for a in self.possible_agents])
+        result = self.step_joint(joint)
+        observations = self._split_observations(result.state)
+        info = {**result.info, "cost": result.cost, "velocity": result.velocity}
+        agents = list(self.agents)
+        if result.terminated or result.truncated:
+            self.agents = []
+        return (observations,
+                {a: result.reward for a in agents},
+                {a: result.terminated for a in agents},
+                {a: result.truncated for a in agents},
+                {a: dict(info) for a in agents})
+
+    def state(self) -> np.ndarray:
+        """The raw global state (the single-agent v4 observation), float32."""
+        return self._state.copy()
+
+    def close(self) -> None:
+        self._mujoco_env.close()
+
+    # -- array path ----------------------------------------------------------------------------
+    def reset_joint(self, seed: int | None = None) -> np.ndarray:
+        """Reset the physics; returns the raw global state (float32)."""
+        obs, _ = self._mujoco_env.reset(seed=seed)
+        self._elapsed = 0
+        self._state = obs.astype(np.float32)
+        return self._state
+
+    def step_joint(self, joint_action: np.ndarray) -> JointStep:
+        """Step with the joint action laid out as the concatenation of the agents' actions."""
+        offset = 0
+        for index in self._action_index:
+            self._joint_action[index] = joint_action[offset:offset + len(index)]
+            offset += len(index)
+        obs, reward, terminated, _, info = self._mujoco_env.step(self._joint_action)
+        self._elapsed += 1
+        self._state = obs.astype(np.float32)
+        velocity = torso_speed(self.spec.scenario, info["x_velocity"], info.get("y_velocity", 0.0))
+        cost = 1.0 if velocity > self.spec.velocity_threshold else 0.0
+        truncated = self._elapsed >= self.spec.episode_len
+        return JointStep(self._state, float(reward), cost, velocity, bool(terminated), truncated, info)
+
+    def local_observations(self) -> list[np.ndarray]:
+        """Each agent's MaMuJoCo ``agent_obsk=1`` observation at the current step, float32."""
+        return [self._mamujoco._get_obs_agent(i).astype(np.float32) for i in range(self.spec.num_agents)]
+
+    def _split_observations(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        rows = actor_observations(state, self.spec.num_agents)
+        return {agent: rows[i] for i, agent in enumerate(self.possible_agents)}

@@ -1,0 +1,35 @@
+"""``mosdb --version`` and ``mosdb tasks``."""
+
+from __future__ import annotations
+
+import json
+
+from click.testing import CliRunner
+
+from mosdb import __version__
+from mosdb.cli.main import cli
+
+CONTRACT_FIELDS = {"name", "env_id", "suite", "num_agents", "obs_dims", "action_dims", "episode_len",
+                   "velocity_threshold", "available", "reason"}
+
+
+def test_version():
+    result = CliRunner().invoke(cli, ["--version"])
+    assert result.exit_code == 0 and __version__ in result.output
+
+
+def test_tasks_json_has_exactly_the_contract_fields():
+    result = CliRunner().invoke(cli, ["tasks", "--json"])
+    assert result.exit_code == 0
+    records = json.loads(result.output)
+    assert len(records) == 18
+    assert all(set(r) == CONTRACT_FIELDS for r in records)
+    ant = next(r for r in records if r["name"] == "2x4Ant")
+    assert ant["obs_dims"] == [29, 29] and ant["action_dims"] == [4, 4] and ant["available"]
+    assert sum(r["available"] for r in records) == 8
+    assert all(r["reason"] for r in records if not r["available"])
+
+
+def test_tasks_table():
+    result = CliRunner().invoke(cli, ["tasks"])
+    assert result.exit_code == 0 and "9l8Humanoid" in result.output and "CloseDrawerMA" in result.output
