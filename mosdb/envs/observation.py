@@ -7,6 +7,8 @@ environment hands the policy.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 # Guards a constant vector (never seen on MuJoCo states, but a zero state would divide by zero).
@@ -25,11 +27,26 @@ def actor_observations(states: np.ndarray, num_agents: int) -> np.ndarray:
         subtracts the mean and divides by the standard deviation of that one row.
     """
     states = np.asarray(states, dtype=np.float32)
-    lead = states.shape[:-1]
     state_dim = states.shape[-1]
-    out = np.zeros((*lead, num_agents, state_dim + num_agents), dtype=np.float32)
-    out[..., :state_dim] = states[..., None, :]
-    out[..., np.arange(num_agents), state_dim + np.arange(num_agents)] = 1.0
-    mean = out.mean(axis=-1, keepdims=True)
-    std = out.std(axis=-1, keepdims=True)
-    return (out - mean) / np.maximum(std, _STD_FLOOR)
+    width = state_dim + num_agents
+    # Every row holds the same multiset of values (the state, one 1 and n-1 zeros), so all agents
+    # share one mean and one (population) variance, computed here in closed form on the state alone:
+    # this runs every env step, where numpy's per-call overhead dominates.
+    mean = (states.sum(axis=-1, keepdims=True) + 1.0) / width
+    centered = states - mean
+    var = ((centered * centered).sum(axis=-1, keepdims=True) + (1.0 - mean) ** 2
+           + (num_agents - 1) * mean * mean) / width
+    inv_std = 1.0 / np.maximum(np.sqrt(var), _STD_FLOOR)
+    out = np.empty((*states.shape[:-1], num_agents, width), dtype=np.float32)
+    out[..., :, :state_dim] = (centered * inv_std)[..., None, :]
+    off = -mean * inv_std
+    out[..., :, state_dim:] = off[..., None, :]
+    rows, cols = _onehot_index(num_agents, state_dim)
+    out[..., rows, cols] = off + inv_std
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _onehot_index(num_agents: int, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    agents = np.arange(num_agents)
+    return agents, state_dim + agents

@@ -7,6 +7,7 @@ array path the vector env uses, with the same physics and bookkeeping.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -28,7 +29,7 @@ def torso_speed(scenario: str, x_velocity: float, y_velocity: float) -> float:
     if scenario == "Swimmer":
         return float(x_velocity)
     if scenario in ("Ant", "Humanoid"):
-        return float(np.hypot(x_velocity, y_velocity))
+        return math.hypot(x_velocity, y_velocity)
     return float(abs(x_velocity))
 
 
@@ -81,9 +82,9 @@ class VelocityEnv(ParallelEnv):
         self._mujoco_env = self._mamujoco.single_agent_env
         self.possible_agents = [f"agent_{i}" for i in range(spec.num_agents)]
         self.agents: list[str] = []
-        # Precomputed index arrays: MaMuJoCo's own action mapping loops over body parts in Python.
-        self._action_index = [np.array([node.act_ids for node in part], dtype=np.int64)
-                              for part in self._mamujoco.agent_action_partitions]
+        # One precomputed permutation: MaMuJoCo's own action mapping loops over body parts in Python.
+        self._action_index = np.array([node.act_ids for part in self._mamujoco.agent_action_partitions
+                                       for node in part], dtype=np.int64)
         self._joint_action = np.zeros(self._mujoco_env.action_space.shape, dtype=np.float64)
         self.observation_spaces = {
             agent: gymnasium.spaces.Box(-np.inf, np.inf, shape=(spec.obs_dims[i],), dtype=np.float32)
@@ -113,8 +114,7 @@ class VelocityEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agents {missing}; expected one per agent in {self.agents}")
-        joint = np.concatenate([np.asarray(actions[a], dtype=np.float64).reshape(-1)
-                                for a in self.possible_agents])
+        joint = np.concatenate([np.ravel(actions[a]) for a in self.possible_agents])
         result = self.step_joint(joint)
         observations = self._split_observations(result.state)
         info = {**result.info, "cost": result.cost, "velocity": result.velocity}
@@ -144,10 +144,7 @@ class VelocityEnv(ParallelEnv):
 
     def step_joint(self, joint_action: np.ndarray) -> JointStep:
         """Step with the joint action laid out as the concatenation of the agents' actions."""
-        offset = 0
-        for index in self._action_index:
-            self._joint_action[index] = joint_action[offset:offset + len(index)]
-            offset += len(index)
+        self._joint_action[self._action_index] = joint_action
         obs, reward, terminated, _, info = self._mujoco_env.step(self._joint_action)
         self._elapsed += 1
         self._state = obs.astype(np.float32)

@@ -1,0 +1,1 @@
+"""MOSDB benchmarks: the runner, evaluation reports and speed benchmarks (``benchmarks.perf``)."""

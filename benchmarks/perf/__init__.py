@@ -1,0 +1,1 @@
+"""Speed benchmarks, run by ``make perf``. Targets live here, never in timed tests."""

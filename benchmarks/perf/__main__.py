@@ -1,0 +1,34 @@
+"""``make perf``: every speed benchmark of the project, one after the other, in one process.
+
+Each module in this package with a ``main()`` prints its own table; the figures are per this
+machine and are quoted with the command that produced them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+
+MODULES = ["env_perf", "data_perf", "collect_perf", "baselines_perf", "mosdt_perf"]
+
+
+def main() -> None:
+    only = sys.argv[1:]
+    for name in MODULES:
+        if only and name not in only:
+            continue
+        try:
+            module = importlib.import_module(f"benchmarks.perf.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"benchmarks.perf.{name}":
+                raise
+            continue
+        print(f"\n== {name} ==", flush=True)
+        start = time.perf_counter()
+        module.main([])
+        print(f"({name}: {time.perf_counter() - start:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
