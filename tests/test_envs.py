@@ -149,11 +149,11 @@ def test_hopper_terminates_when_unhealthy():
     env = make_env("3x1Hopper")
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for t in range(1000):
-        _, _, term, _, _ = env.step({a: rng.uniform(-1, 1, 1) for a in env.agents})
-        if term["agent_0"]:
-            break
-    assert term["agent_0"] and t < 999
+    steps = 0
+    while env.agents:
+        _, _, term, trunc, _ = env.step({a: rng.uniform(-1, 1, 1) for a in env.agents})
+        steps += 1
+    assert term["agent_0"] and not trunc["agent_0"] and steps < 1000
 
 
 @pytest.mark.parametrize("name", ["3x1Hopper", "9l8Humanoid"])

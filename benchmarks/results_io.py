@@ -1,0 +1,112 @@
+"""The raw-log layout of a benchmark run, defined once: the runner writes it, the report reads it.
+
+A run folder holds one folder per cell, ``<task>/<algo>/seed<k>/``, with
+
+- ``cell.json``: what the cell is (task, algo, seed, dataset, cost limit, steps, parameter counts);
+- ``eval_log.csv``: one row per (checkpoint step, return target) with the columns of
+  :data:`EVAL_COLUMNS`, appended as training goes;
+- ``train_log.csv``: the training loop's per-step log (losses, step time), written by the loop;
+- ``done.json`` once the cell finished, or ``error.txt`` when it failed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+EVAL_COLUMNS = ("step", "target", "return_mean", "return_std", "cost_mean", "cost_std",
+                "normalized_return", "normalized_cost", "episodes", "wall_time_s")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One (task, algorithm, seed) cell of a benchmark grid."""
+
+    task: str
+    algo: str
+    seed: int
+
+    def folder(self, run_dir: Path) -> Path:
+        return Path(run_dir) / self.task / self.algo / f"seed{self.seed}"
+
+    @property
+    def label(self) -> str:
+        return f"{self.task}/{self.algo}/seed{self.seed}"
+
+
+@dataclass
+class CellRecord:
+    """The contents of ``cell.json``."""
+
+    task: str
+    algo: str
+    seed: int
+    dataset: str
+    cost_limit: float
+    steps: int
+    eval_every: int
+    eval_episodes: int
+    params_total: int | None = None
+    params_execution: int | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def write_json_atomic(path: Path, payload: dict) -> None:
+    """Write JSON to a temporary name, then rename, so a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+
+
+def write_cell_record(folder: Path, record: CellRecord) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(folder / "cell.json", asdict(record))
+
+
+def read_cell_record(folder: Path) -> CellRecord:
+    return CellRecord(**json.loads((folder / "cell.json").read_text()))
+
+
+def read_eval_rows(folder: Path) -> list[dict]:
+    """Rows of ``eval_log.csv`` with numeric fields parsed; an absent log reads as no rows."""
+    path = folder / "eval_log.csv"
+    if not path.exists():
+        return []
+    rows = []
+    with path.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            parsed = {key: (row[key] if key == "target" else float(row[key])) for key in EVAL_COLUMNS}
+            parsed["step"] = int(parsed["step"])
+            parsed["episodes"] = int(parsed["episodes"])
+            rows.append(parsed)
+    return rows
+
+
+def append_eval_rows(folder: Path, rows: list[dict]) -> None:
+    """Append rows to ``eval_log.csv`` (header written on first use), flushed to disk."""
+    path = folder / "eval_log.csv"
+    new = not path.exists()
+    with path.open("a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=EVAL_COLUMNS)
+        if new:
+            writer.writeheader()
+        for row in rows:
+            writer.writerow({key: row[key] for key in EVAL_COLUMNS})
+        handle.flush()
+
+
+def truncate_eval_rows(folder: Path, last_step: int) -> None:
+    """Drop rows after ``last_step``: on resume, evaluations newer than the checkpoint are redone."""
+    rows = [row for row in read_eval_rows(folder) if row["step"] <= last_step]
+    path = folder / "eval_log.csv"
+    if path.exists():
+        path.unlink()
+    if rows:
+        append_eval_rows(folder, rows)
+
+
+def find_cells(run_dir: Path) -> list[Path]:
+    """Every cell folder (one holding ``cell.json``) under a run folder, sorted."""
+    return sorted(path.parent for path in Path(run_dir).glob("*/*/seed*/cell.json"))
