@@ -15,9 +15,11 @@ def cli() -> None:
 
 def _register() -> None:
     # Subcommands are imported here, not at the top, so each module stays independent of the others.
+    from mosdb.cli.bench import report
+    from mosdb.cli.download import download, manifest
     from mosdb.cli.tasks import tasks
 
-    for command in (tasks,):
+    for command in (tasks, download, manifest, report):
         cli.add_command(command)
 
 
