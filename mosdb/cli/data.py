@@ -1,0 +1,154 @@
+"""``mosdb filter / info / verify / plot / export``: thin click commands over ``mosdb.data`` and ``mosdb.filter``.
+
+Library modules (h5py, numpy, matplotlib) are imported inside the commands so ``mosdb --help``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+_FILE = click.Path(dir_okay=False, path_type=Path)
+
+
+def _open(paths):
+    """Open shards as one dataset, turning a bad file into a one-line CLI error."""
+    from mosdb.data import ShardError, open_dataset
+
+    try:
+        return open_dataset(list(paths))
+    except ShardError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+def _fmt(stats: dict) -> str:
+    if stats["mean"] is None:
+        return "-"
+    return f"mean {stats['mean']:.3g} ± {stats['std']:.3g}  [min {stats['min']:.3g}, max {stats['max']:.3g}]"
+
+
+@click.command("filter")
+@click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--out", required=True, type=_FILE, help="Curated shard to write.")
+@click.option("--cost-bins", default=10, type=click.IntRange(min=1), help="Bins on the cost-return axis.")
+@click.option("--reward-bins", default=50, type=click.IntRange(min=1), help="Bins on the reward-return axis.")
+@click.option("--max-per-bin", default=5, type=click.IntRange(min=1), help="Down-sample fuller cells to this many.")
+@click.option("--min-per-bin", default=2, type=click.IntRange(min=0),
+              help="Drop cells with at most this many trajectories (outliers).")
+@click.option("--cost-range", nargs=2, type=float, default=None, metavar="MIN MAX",
+              help="Cost-return range of the grid (default: the data's).")
+@click.option("--reward-range", nargs=2, type=float, default=None, metavar="MIN MAX",
+              help="Reward-return range of the grid (default: the data's).")
+@click.option("--seed", default=0, type=int, help="Seed of the down-sampling.")
+@click.option("--cost-limit", default=None, type=float,
+              help="Cost limit recorded in the curated file (default: the sources' common or largest).")
+@click.option("--force", is_flag=True, help="Replace --out if it exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print the filter report as JSON.")
+def filter_command(shards, out, cost_bins, reward_bins, max_per_bin, min_per_bin, cost_range, reward_range,
+                   seed, cost_limit, force, as_json) -> None:
+    """Density-filter SHARDS (DSRL's grid filter) into one curated shard."""
+    from mosdb.data import ShardError
+    from mosdb.filter import FilterConfig, filter_shards
+
+    if out.exists() and not force:
+        raise click.ClickException(f"{out} exists; pass --force to replace it")
+    try:
+        config = FilterConfig(cost_bins=cost_bins, reward_bins=reward_bins, max_per_bin=max_per_bin,
+                              min_per_bin=min_per_bin, cost_range=cost_range or None,
+                              reward_range=reward_range or None)
+        result = filter_shards(list(shards), out, config, seed=seed, cost_limit=cost_limit)
+    except (ShardError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    r = result.report
+    if as_json:
+        click.echo(json.dumps({"out": str(out), **r.to_dict()}, indent=2))
+        return
+    click.echo(f"kept {r.num_kept} of {r.num_input} episodes -> {out}")
+    click.echo(f"  dropped {r.num_dropped_sparse} in sparse cells (<= {min_per_bin}), "
+               f"{r.num_downsampled_away} from crowded cells (> {max_per_bin}), {r.num_out_of_range} out of range")
+    click.echo(f"  grid {cost_bins}x{reward_bins} over cost [{r.cost_range[0]:g}, {r.cost_range[1]:g}], "
+               f"reward [{r.reward_range[0]:g}, {r.reward_range[1]:g}]; "
+               f"cells occupied {int((r.counts_before > 0).sum())} -> {int((r.counts_after > 0).sum())}")
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def info(files, as_json) -> None:
+    """Counts, return/cost statistics and metadata of a shard (several FILES: read as one dataset)."""
+    from mosdb.data.summary import dataset_info
+
+    record = dataset_info(_open(files))
+    if as_json:
+        click.echo(json.dumps(record, indent=2))
+        return
+    click.echo(f"{', '.join(record['paths'])}")
+    click.echo(f"  task        {record['task']} ({record['env_id']}), {record['num_agents']} agents")
+    click.echo(f"  format      {record['format_name']} v{record['format_version']}")
+    click.echo(f"  episodes    {record['episodes']}   steps {record['steps']}")
+    click.echo(f"  return      {_fmt(record['return'])}")
+    click.echo(f"  cost        {_fmt(record['cost'])}")
+    click.echo(f"  length      {_fmt(record['length'])}")
+    safe = record["safe_fraction"]
+    click.echo(f"  cost limit  {record['cost_limit']:g}   safe episodes "
+               f"{'-' if safe is None else f'{100 * safe:.1f}%'}")
+    click.echo(f"  collector   {record['collector_algo']} (seed {record['collector_seed']})")
+    prov = record.get("provenance")
+    if prov:
+        f = prov["filter"]
+        click.echo(f"  filtered    kept {f['num_kept']} of {f['num_input']} (seed {f['seed']}) from "
+                   f"{len(prov['sources'])} shard(s): " + ", ".join(s["file"] for s in prov["sources"]))
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON record per file (a list).")
+def verify(files, as_json) -> None:
+    """Check each shard against the format contract; exits 1 if any fails."""
+    from mosdb.data import shard_problems
+
+    records = []
+    for path in files:
+        problems = shard_problems(path)
+        records.append({"path": str(path), "ok": not problems, "problems": problems})
+    if as_json:
+        click.echo(json.dumps(records, indent=2))
+    else:
+        for r in records:
+            click.echo(f"{'OK  ' if r['ok'] else 'FAIL'} {r['path']}")
+            for problem in r["problems"]:
+                click.echo(f"     {problem}")
+    if not all(r["ok"] for r in records):
+        raise SystemExit(1)
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", type=_FILE, default=None, help="PNG to write (default: the first FILE with .png).")
+@click.option("--cost-limit", type=float, default=None, help="Cost limit to draw (default: the file's).")
+def plot(files, out, cost_limit) -> None:
+    """Return-cost scatter of every episode, with the cost limit drawn (PNG)."""
+    from mosdb.data.summary import plot_returns
+
+    out = out or files[0].with_suffix(".png")
+    click.echo(str(plot_returns(_open(files), out, cost_limit)))
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["dsrl"]), default="dsrl",
+              help="dsrl: DSRL's seven flat keys on the centralized view.")
+@click.option("--out", required=True, type=_FILE, help="File to write.")
+def export(files, fmt, out) -> None:
+    """Export shards in another library's format (one flat file)."""
+    from mosdb.data.summary import export_dsrl
+
+    ds = _open(files)
+    path = export_dsrl(ds, out)
+    click.echo(f"wrote {path} ({ds.num_steps} steps, {len(ds)} episodes, format {fmt})")
+
+
+COMMANDS = (filter_command, info, verify, plot, export)

@@ -1,0 +1,110 @@
+"""What ``mosdb info``, ``mosdb plot`` and ``mosdb export`` do, as library functions."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mosdb.data.reader import Dataset
+from mosdb.data.writer import fsync_path, temporary_path, write_array
+
+DSRL_KEYS = ("observations", "next_observations", "actions", "rewards", "costs", "terminals", "timeouts")
+
+
+def _stats(values: np.ndarray) -> dict[str, float | None]:
+    if values.size == 0:
+        return {"min": None, "max": None, "mean": None, "std": None, "median": None}
+    return {"min": float(values.min()), "max": float(values.max()), "mean": float(values.mean()),
+            "std": float(values.std()), "median": float(np.median(values))}
+
+
+def dataset_info(ds: Dataset) -> dict[str, Any]:
+    """A JSON-ready summary: counts, return/cost/length statistics, metadata and provenance."""
+    meta = ds.metadata
+    costs = ds.episode_cost_returns()
+    limit = float(meta["cost_limit"])
+    info: dict[str, Any] = {
+        "paths": [str(p) for p in ds.paths],
+        "task": meta["task"], "env_id": meta["env_id"],
+        "format_name": meta["format_name"], "format_version": meta["format_version"],
+        "episodes": len(ds), "steps": ds.num_steps,
+        "num_agents": ds.num_agents, "agent_names": ds.agent_names,
+        "team_signal": meta["team_signal"],
+        "return": _stats(ds.episode_returns()), "cost": _stats(costs), "length": _stats(ds.episode_lengths()),
+        "cost_limit": limit,
+        "safe_fraction": float((costs <= limit).mean()) if len(ds) else None,
+        "collector_algo": meta["collector_algo"], "collector_seed": meta["seed"],
+        "collector": {"algo": meta["collector_algo"], "cost_limit": limit, "seed": meta["seed"],
+                      "extra": meta["collector_extra"]},
+        "library_versions": meta["library_versions"],
+        "deterministic_episodes": int(ds.table.deterministic.sum()),
+    }
+    provenance = ds.provenance()
+    if provenance:
+        filt = provenance.get("filter", {})
+        report = filt.get("report", {})
+        info["provenance"] = {
+            "filter": {"config": filt.get("config"), "seed": filt.get("seed"),
+                       **{k: report.get(k) for k in ("num_input", "num_kept", "num_dropped_sparse",
+                                                       "num_downsampled_away", "num_out_of_range")}},
+            "sources": provenance.get("sources", []),
+        }
+    return info
+
+
+def export_dsrl(ds: Dataset, out: str | os.PathLike) -> Path:
+    """Write DSRL's flat file (its seven keys, gzip) from the centralized view; atomic like shards.
+
+    DSRL's loader reads exactly these top-level datasets and splits trajectories at
+    ``terminals | timeouts``; every MOSDB episode ends with one of them set. Root attributes record
+    where the data came from (DSRL ignores them).
+    """
+    import h5py
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_path(out)
+    arrays = ds.centralized().to_dsrl()
+    try:
+        with h5py.File(tmp, "w") as f:
+            for key in DSRL_KEYS:
+                write_array(f, key, arrays[key])
+            f.attrs["source_format"] = "mosdb-shard"
+            f.attrs["task"] = ds.metadata["task"]
+            f.attrs["cost_limit"] = float(ds.metadata["cost_limit"])
+            f.attrs["sources"] = [p.name for p in ds.paths]
+        fsync_path(tmp)
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def plot_returns(ds: Dataset, out: str | os.PathLike, cost_limit: float | None = None) -> Path:
+    """Return-cost scatter of every episode with the cost limit drawn (the paper's Fig. 5), PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # no display on servers; must precede pyplot
+    import matplotlib.pyplot as plt
+
+    limit = float(ds.metadata["cost_limit"]) if cost_limit is None else float(cost_limit)
+    costs, returns = ds.episode_cost_returns(), ds.episode_returns()
+    fig, ax = plt.subplots(figsize=(5, 4), dpi=120)
+    safe = costs <= limit
+    ax.scatter(costs[safe], returns[safe], s=6, alpha=0.6, color="tab:blue", label="cost <= limit")
+    ax.scatter(costs[~safe], returns[~safe], s=6, alpha=0.6, color="tab:red", label="cost > limit")
+    ax.axvline(limit, color="black", linestyle="--", linewidth=1, label=f"cost limit {limit:g}")
+    ax.set_xlabel("cumulative cost")
+    ax.set_ylabel("return")
+    ax.set_title(f"{ds.metadata['task']}: {len(ds)} episodes")
+    ax.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, format="png")
+    plt.close(fig)
+    return out
