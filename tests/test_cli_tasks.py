@@ -26,7 +26,9 @@ def test_tasks_json_has_exactly_the_contract_fields():
     assert all(set(r) == CONTRACT_FIELDS for r in records)
     ant = next(r for r in records if r["name"] == "2x4Ant")
     assert ant["obs_dims"] == [29, 29] and ant["action_dims"] == [4, 4] and ant["available"]
-    assert sum(r["available"] for r in records) == 8
+    assert sum(r["available"] for r in records) == 12  # 8 velocity + 4 goal tasks
+    goal = next(r for r in records if r["name"] == "Multi-Ant2")
+    assert goal["suite"] == "goal" and goal["obs_dims"] == [210, 210] and goal["velocity_threshold"] is None
     assert all(r["reason"] for r in records if not r["available"])
 
 

@@ -16,7 +16,7 @@ from mosdb.envs import (
     task_names,
 )
 
-VELOCITY = [t for t in task_names(available_only=True)]
+VELOCITY = [t for t in task_names(available_only=True) if get_task(t).suite == "velocity"]
 
 # From DESIGN.md's tasks table: (agents, actor obs per agent, action dims, threshold).
 DESIGN_TABLE = {
@@ -34,6 +34,7 @@ DESIGN_TABLE = {
 def test_registry_lists_all_18_tasks():
     assert len(task_names()) == 18
     assert sorted(VELOCITY) == sorted(DESIGN_TABLE)
+    assert len(task_names(available_only=True)) == 12  # 8 velocity + 4 goal (tests/test_goal_env.py)
 
 
 @pytest.mark.parametrize("name", sorted(DESIGN_TABLE))
@@ -63,8 +64,8 @@ def test_full_id_and_unknown_name():
 def test_unavailable_tasks_say_why():
     with pytest.raises(TaskUnavailableError, match="Isaac Gym"):
         make_env("CloseDrawerMA")
-    with pytest.raises(TaskUnavailableError, match="not yet available"):
-        make_env("Multi-Point1")
+    with pytest.raises(TaskUnavailableError, match="Isaac Gym"):
+        make_vector_env("ShadowHandOver_Safe_finger", 2)
 
 
 def test_actor_observation_is_zscored_state_plus_onehot():

@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-MODULES = ["env_perf", "data_perf", "collect_perf", "baselines_perf", "mosdt_perf"]
+MODULES = ["env_perf", "goal_perf", "data_perf", "collect_perf", "baselines_perf", "mosdt_perf"]
 
 
 def main() -> None:

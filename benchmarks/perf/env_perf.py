@@ -15,7 +15,7 @@ import warnings
 import gymnasium
 import numpy as np
 
-from mosdb.envs import make_env, make_vector_env, task_names
+from mosdb.envs import get_task, make_env, make_vector_env, task_names
 from mosdb.envs.velocity import _LOCAL_CATEGORIES
 
 
@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--tasks", default=",".join(task_names(available_only=True)))
+    velocity = [t for t in task_names(available_only=True) if get_task(t).suite == "velocity"]  # goal: goal_perf
+    parser.add_argument("--tasks", default=",".join(velocity))
     args = parser.parse_args(argv)
     rows = []
     print(f"{'task':<16}{'raw MaMuJoCo':>14}{'wrapper':>10}{'ratio':>7}{'wrapper+local':>15}{'ratio':>7}{'vector N=10':>13}")

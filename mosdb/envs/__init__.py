@@ -11,18 +11,23 @@ from mosdb.envs.registry import (
 )
 
 
-def make_env(task: str):
-    """Build one task as a PettingZoo ``ParallelEnv``; unavailable tasks raise with the reason."""
-    spec = get_task(task)
+def make_env(task: str | TaskSpec):
+    """Build one task as a PettingZoo ``ParallelEnv`` (``VelocityEnv`` or ``GoalEnv``, by suite);
+    unavailable tasks raise with the reason."""
+    spec = task if isinstance(task, TaskSpec) else get_task(task)
     if not spec.available:
         raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")
+    if spec.suite == "goal":
+        from mosdb.envs.goal.env import GoalEnv
+
+        return GoalEnv(spec)
     from mosdb.envs.velocity import VelocityEnv
 
     return VelocityEnv(spec)
 
 
 def make_vector_env(task: str, num_envs: int, seed: int = 0, local_observations: bool = True):
-    """Build N in-process copies of a task with auto-reset (see :class:`VectorVelocityEnv`)."""
+    """Build N in-process copies of a task with auto-reset (see :class:`VectorVelocityEnv`; any suite)."""
     spec = get_task(task)
     if not spec.available:
         raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")

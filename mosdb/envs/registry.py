@@ -1,7 +1,7 @@
 """The 18 MOSDB tasks: one record per task, the single source of every name, dim and threshold.
 
-Short names follow the paper (Table 13); ``env_id`` is the Safety-Gymnasium id. Only the 8 MOS
-Velocity tasks can be built today; the others are listed with the reason they cannot.
+Short names follow the paper (Table 13); ``env_id`` is the Safety-Gymnasium id. The 8 MOS Velocity
+and 4 MOS Goal tasks can be built; the Isaac Gym ones are listed with the reason they cannot.
 """
 
 from __future__ import annotations
@@ -43,11 +43,11 @@ class TaskSpec:
     max_return: float
     """The paper's maximum return of the task (Table 13), used for normalized scores."""
     scenario: str = ""
-    """MaMuJoCo scenario (velocity tasks only)."""
+    """MaMuJoCo scenario (velocity tasks) or robot (goal tasks: ``Point``, ``Ant``)."""
     agent_conf: str = ""
     """MaMuJoCo agent factorization (velocity tasks only)."""
     state_dim: int = 0
-    """Dim of the raw global state (the single-agent v4 observation)."""
+    """Dim of the raw global state (velocity: the single-agent v4 observation; goal: the joint observation)."""
 
     def record(self) -> dict:
         """The fields of the ``mosdb tasks --json`` contract, JSON-ready."""
@@ -60,7 +60,6 @@ class TaskSpec:
         return out
 
 
-_GOAL_REASON = "MOS Goal tasks are not yet available in MOSDB (native MuJoCo rebuild pending)."
 _ISAAC_REASON = ("MOS Isaac Gym tasks need NVIDIA Isaac Gym, which no package registry serves "
                  "(it is a manual download under NVIDIA's licence).")
 
@@ -71,6 +70,13 @@ def _velocity(name, env_id, scenario, conf, state_dim, action_dims, threshold, m
                     obs_dims=tuple([state_dim + n] * n), action_dims=tuple(action_dims),
                     episode_len=1000, velocity_threshold=threshold, available=True, reason="",
                     max_return=max_return, scenario=scenario, agent_conf=conf, state_dim=state_dim)
+
+
+def _goal(name, env_id, robot, state_dim, action_dim, max_return) -> TaskSpec:
+    # Both agents see the joint observation (both robots' sensors and lidars) plus a one-hot id.
+    return TaskSpec(name=name, env_id=env_id, suite="goal", num_agents=2, obs_dims=(state_dim + 2,) * 2,
+                    action_dims=(action_dim,) * 2, episode_len=1000, velocity_threshold=None, available=True,
+                    reason="", max_return=max_return, scenario=robot, state_dim=state_dim)
 
 
 def _unavailable(name, env_id, suite, obs_dims, action_dims, reason, max_return) -> TaskSpec:
@@ -90,10 +96,10 @@ TASKS: tuple[TaskSpec, ...] = (
     _velocity("6x1HalfCheetah", "Safety6x1HalfCheetahVelocity-v0", "HalfCheetah", "6x1", 17, (1,) * 6,
               2.932, 1626.53),
     _velocity("9l8Humanoid", "Safety9|8HumanoidVelocity-v0", "Humanoid", "9|8", 376, (9, 8), 0.58, 1438.35),
-    _unavailable("Multi-Ant1", "SafetyAntMultiGoal1-v0", "goal", (210, 210), (8, 8), _GOAL_REASON, 36.76),
-    _unavailable("Multi-Ant2", "SafetyAntMultiGoal2-v0", "goal", (210, 210), (8, 8), _GOAL_REASON, 8.47),
-    _unavailable("Multi-Point1", "SafetyPointMultiGoal1-v0", "goal", (154, 154), (2, 2), _GOAL_REASON, 17.99),
-    _unavailable("Multi-Point2", "SafetyPointMultiGoal2-v0", "goal", (154, 154), (2, 2), _GOAL_REASON, 14.49),
+    _goal("Multi-Ant1", "SafetyAntMultiGoal1-v0", "Ant", 208, 8, 36.76),
+    _goal("Multi-Ant2", "SafetyAntMultiGoal2-v0", "Ant", 208, 8, 8.47),
+    _goal("Multi-Point1", "SafetyPointMultiGoal1-v0", "Point", 152, 2, 17.99),
+    _goal("Multi-Point2", "SafetyPointMultiGoal2-v0", "Point", 152, 2, 14.49),
     # Isaac Gym dims: Table 13 gives only the sums over the two agents; split evenly.
     _unavailable("CloseDrawerMA", "FreightFrankaCloseDrawer", "isaac", (45, 45), (6, 6), _ISAAC_REASON, 10.30),
     _unavailable("PickAndPlaceMA", "FreightFrankaPickAndPlace", "isaac", (50, 50), (6, 6), _ISAAC_REASON,

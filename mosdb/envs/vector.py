@@ -2,7 +2,8 @@
 
 Each copy draws its episode reset seeds from its own generator (seeded by ``(seed, index)``), so
 every episode is reproducible from the seed it was reset with, and copy j of a vector behaves
-exactly like a single :class:`VelocityEnv` reset with the same seeds.
+exactly like a single env (:class:`VelocityEnv`, or ``GoalEnv`` for goal tasks) reset with the same
+seeds. Goal tasks report per-agent rewards and costs (``JointStep.rewards``/``costs``) and velocity 0.
 """
 
 from __future__ import annotations
@@ -69,7 +70,11 @@ class VectorVelocityEnv:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.spec = task if isinstance(task, TaskSpec) else get_task(task)
         self.num_envs = num_envs
-        self.envs = [VelocityEnv(self.spec) for _ in range(num_envs)]
+        if self.spec.suite == "goal":
+            from mosdb.envs.goal.env import GoalEnv as env_class
+        else:
+            env_class = VelocityEnv
+        self.envs = [env_class(self.spec) for _ in range(num_envs)]
         self.with_local_observations = local_observations
         self.action_dims = self.spec.action_dims
         self.action_offsets = np.concatenate([[0], np.cumsum(self.action_dims)]).astype(int)
@@ -85,6 +90,28 @@ class VectorVelocityEnv:
         for j, env in enumerate(self.envs):
             self._reset_seeds[j] = next_episode_seed(self._seed_streams[j])
             self._states[j] = env.reset_joint(int(self._reset_seeds[j]))
+        info = {"states": self._states.copy(), "reset_seeds": self._reset_seeds.copy()}
+        if self.with_local_observations:
+            info["local_observations"] = self._local_observations()
+        return actor_observations(self._states, self.spec.num_agents), info
+
+    def seed_state(self) -> dict:
+        """Each copy's reset-seed stream position and current episode seed (picklable; for resume)."""
+        return {"streams": [s.bit_generator.state for s in self._seed_streams],
+                "reset_seeds": [int(v) for v in self._reset_seeds]}
+
+    def reset_from(self, seed_state: dict, replay: np.ndarray) -> tuple[np.ndarray, dict]:
+        """Reset every copy from a :meth:`seed_state`, as :meth:`reset` does.
+
+        Copy j restarts the episode it was in with that episode's seed where ``replay[j]`` (used when
+        the episode had taken no step yet, so the run continues exactly), else it starts the next
+        episode of its stream.
+        """
+        for j, env in enumerate(self.envs):
+            self._seed_streams[j].bit_generator.state = seed_state["streams"][j]
+            seed = seed_state["reset_seeds"][j] if replay[j] else next_episode_seed(self._seed_streams[j])
+            self._reset_seeds[j] = seed
+            self._states[j] = env.reset_joint(int(seed))
         info = {"states": self._states.copy(), "reset_seeds": self._reset_seeds.copy()}
         if self.with_local_observations:
             info["local_observations"] = self._local_observations()
@@ -114,8 +141,8 @@ class VectorVelocityEnv:
         final_local = [] if self.with_local_observations else None
         for j, env in enumerate(self.envs):
             result = env.step_joint(joint[j])
-            rewards[j] = result.reward
-            costs[j] = result.cost
+            rewards[j] = result.reward if result.rewards is None else result.rewards
+            costs[j] = result.cost if result.costs is None else result.costs
             velocities[j] = result.velocity
             terminated[j], truncated[j] = result.terminated, result.truncated
             final_states[j] = result.state

@@ -45,6 +45,10 @@ class JointStep:
     terminated: bool
     truncated: bool
     info: dict
+    rewards: np.ndarray | None = None
+    """float32 (n,) per-agent rewards where agents differ (goal tasks); None: ``reward`` for all."""
+    costs: np.ndarray | None = None
+    """float32 (n,) per-agent costs where agents differ (goal tasks); None: ``cost`` for all."""
 
 
 def _build_mamujoco(spec: TaskSpec):
