@@ -77,7 +77,10 @@ def read_eval_rows(folder: Path) -> list[dict]:
     rows = []
     with path.open(newline="") as handle:
         for row in csv.DictReader(handle):
-            parsed = {key: (row[key] if key == "target" else float(row[key])) for key in EVAL_COLUMNS}
+            try:
+                parsed = {key: (row[key] if key == "target" else float(row[key])) for key in EVAL_COLUMNS}
+            except (TypeError, ValueError):
+                continue  # a row torn by a kill mid-write; that checkpoint is evaluated again on resume
             parsed["step"] = int(parsed["step"])
             parsed["episodes"] = int(parsed["episodes"])
             rows.append(parsed)

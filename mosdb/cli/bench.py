@@ -12,6 +12,59 @@ def _csv(value: str) -> list[str]:
 
 
 @click.command()
+@click.option("--algo", "algos", required=True, help="Algorithm(s), comma-separated, e.g. mosdt,cdt,bc-all,mosdt:no-cbe.")
+@click.option("--task", "tasks", required=True, help="Task(s), comma-separated.")
+@click.option("--dataset", required=True,
+              help="Shard file, folder of shards, or dataset name; {task} is replaced by each task.")
+@click.option("--seeds", default="0,1,2", help="Training seeds, comma-separated.")
+@click.option("--steps", type=int, default=100_000, help="Update steps per cell.")
+@click.option("--eval-every", type=int, default=2500, help="Steps between evaluations.")
+@click.option("--eval-episodes", type=int, default=10, help="Episodes per evaluation.")
+@click.option("--cost-limit", type=float, default=25.0, help="Cost threshold.")
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="Run folder [default: $MOSDB_HOME/bench].")
+@click.option("--workers", type=int, default=1, help="Cells run at once (local process pool).")
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", help="Where cells run.")
+@click.option("--ray-address", default=None, help="Ray cluster address.")
+@click.option("--torch-threads", type=int, default=1, help="torch threads per cell.")
+@click.option("--report/--no-report", "make_report", default=True, help="Write the report when the grid ends.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.option("--json", "as_json", is_flag=True, help="Print the cell outcomes as JSON.")
+def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_limit, out, workers, backend,
+          ray_address, torch_threads, make_report, quiet, as_json) -> None:
+    """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
+    from benchmarks.runner import BenchConfig, outcomes_json, run_bench
+    from mosdb.envs.registry import UnknownTaskError
+    from mosdb.paths import mosdb_home
+
+    try:
+        seed_list = [int(s) for s in _csv(seeds)]
+    except ValueError:
+        raise click.BadParameter(f"seeds must be integers, got {seeds!r}", param_hint="--seeds") from None
+    config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
+                         eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=cost_limit,
+                         out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
+                         ray_address=ray_address, torch_threads=torch_threads, progress=not quiet and not as_json)
+    try:
+        outcomes = run_bench(config)
+    except (ValueError, UnknownTaskError, RuntimeError) as error:
+        raise click.ClickException(str(error)) from None
+    if as_json:
+        click.echo(outcomes_json(outcomes))
+    else:
+        for outcome in outcomes:
+            click.echo(f"{outcome.status:>9}  {outcome.label}  {outcome.message}")
+    if make_report and any(o.status != "failed" for o in outcomes):
+        from benchmarks.report import write_report
+
+        written = write_report(Path(config.out))
+        if not as_json:
+            click.echo(f"report: {written[0].parent}")
+    failed = [o for o in outcomes if o.status == "failed"]
+    if failed:
+        raise click.ClickException(f"{len(failed)} of {len(outcomes)} cells failed; see error.txt in each")
+
+
+@click.command()
 @click.argument("run_dir", type=click.Path(path_type=Path))
 @click.option("--format", "formats", default="md,csv,tex", help="Comma-separated: md, csv, tex.")
 @click.option("--out", type=click.Path(path_type=Path), default=None, help="Output folder [default: RUN_DIR/report].")

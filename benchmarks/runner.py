@@ -1,0 +1,194 @@
+"""``mosdb bench``: train and evaluate every (task, algorithm, seed) cell of a grid.
+
+Each cell trains with the shared offline loop, evaluates at every ``eval_every`` steps (all
+episodes of a checkpoint in one vector env) and appends raw rows to its own ``eval_log.csv``. A
+rerun skips finished cells and resumes unfinished ones from their last checkpoint; a failing cell
+writes ``error.txt`` and the others go on. Cells run in this process, a local process pool or on
+Ray (:mod:`mosdb.jobs`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from benchmarks.results_io import (
+    Cell,
+    CellRecord,
+    append_eval_rows,
+    truncate_eval_rows,
+    write_cell_record,
+    write_json_atomic,
+)
+
+EVAL_SEED_OFFSET = 1_000_000
+"""Evaluation reset seeds are drawn from (training seed + this), the same at every checkpoint."""
+
+
+@dataclass
+class BenchConfig:
+    """One benchmark grid (the options of ``mosdb bench``)."""
+
+    algos: list[str]
+    """Algorithm names, e.g. ["mosdt", "cdt", "bc-all", "mosdt:no-cbe"]."""
+    tasks: list[str]
+    """Task short names."""
+    dataset: str
+    """A shard, a folder of shards or a dataset name; ``{task}`` is replaced per task."""
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    """Training seeds (paper: 3)."""
+    steps: int = 100_000
+    """Update steps per cell (paper: 1e5)."""
+    eval_every: int = 2500
+    """Steps between evaluations (paper: 40 checkpoints over 1e5 steps)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation (paper: 10)."""
+    cost_limit: float = 25.0
+    """Cost threshold of training targets and of the safety criterion."""
+    out: str = "runs/bench"
+    """Run folder; cells go to OUT/<task>/<algo>/seed<k>/."""
+    workers: int = 1
+    """Cells run at once (local process pool)."""
+    backend: str = "local"
+    """``local`` or ``ray``."""
+    ray_address: str | None = None
+    """Ray cluster address (None: RAY_ADDRESS or a new local Ray)."""
+    torch_threads: int = 1
+    """torch threads per cell."""
+    keep_checkpoints: int = 2
+    """Newest checkpoints kept per cell (resume needs one)."""
+    progress: bool = True
+    """Show a progress bar per cell."""
+
+    def cells(self) -> list[Cell]:
+        return [Cell(task, algo, seed) for task in self.tasks for algo in self.algos for seed in self.seeds]
+
+
+@dataclass
+class CellOutcome:
+    label: str
+    status: str
+    """``finished``, ``skipped`` (already finished) or ``failed``."""
+    folder: str
+    message: str = ""
+
+
+def run_cell(job: tuple[Cell, BenchConfig]) -> CellOutcome:
+    """Train and evaluate one cell; never raises (a failure is written to ``error.txt``)."""
+    cell, config = job
+    folder = cell.folder(Path(config.out))
+    if (folder / "done.json").exists():
+        return CellOutcome(cell.label, "skipped", str(folder))
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "error.txt").unlink(missing_ok=True)
+    try:
+        _train_cell(cell, config, folder)
+    except Exception as error:  # one cell's failure must not stop the grid
+        (folder / "error.txt").write_text(traceback.format_exc())
+        return CellOutcome(cell.label, "failed", str(folder), f"{type(error).__name__}: {error}")
+    return CellOutcome(cell.label, "finished", str(folder))
+
+
+def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
+    import torch
+    from tqdm import tqdm
+
+    from benchmarks.algorithms import builder, count_params, evaluation_policies, make_config, parse_algorithm
+    from benchmarks.datasets import resolve_dataset
+    from mosdb.offline import evaluate, load_checkpoint, train
+
+    torch.set_num_threads(config.torch_threads)
+    choice = parse_algorithm(cell.algo)
+    shards = resolve_dataset(config.dataset, cell.task)
+    params = count_params(choice, cell.task)
+    write_cell_record(folder, CellRecord(
+        task=cell.task, algo=cell.algo, seed=cell.seed, dataset=",".join(map(str, shards)),
+        cost_limit=config.cost_limit, steps=config.steps, eval_every=config.eval_every,
+        eval_episodes=config.eval_episodes, params_total=params["total"], params_execution=params["execution"]))
+    checkpoint = _rewind_to_last_evaluation(folder)
+    start = int(load_checkpoint(checkpoint)["step"]) if checkpoint is not None else 0
+    truncate_eval_rows(folder, start)
+    bar = tqdm(total=config.steps, initial=start, desc=cell.label, unit="step", disable=not config.progress,
+               dynamic_ncols=True)
+    eval_seconds = 0.0
+    last_step = start
+
+    def on_checkpoint(step: int, algo, _checkpoint) -> None:
+        nonlocal eval_seconds, last_step
+        began = time.perf_counter()
+        rows = []
+        for label, policy in evaluation_policies(choice, algo):
+            result = evaluate(policy, cell.task, config.eval_episodes, seed=EVAL_SEED_OFFSET + cell.seed)
+            summary = result.summary(config.cost_limit)
+            rows.append({"step": step, "target": label, "return_mean": summary["return_mean"],
+                         "return_std": summary["return_std"], "cost_mean": summary["cost_mean"],
+                         "cost_std": summary["cost_std"], "normalized_return": summary["normalized_return_mean"],
+                         "normalized_cost": summary["normalized_cost_mean"], "episodes": summary["episodes"],
+                         "wall_time_s": round(time.perf_counter() - run_began, 3)})
+        append_eval_rows(folder, rows)
+        eval_seconds += time.perf_counter() - began
+        bar.update(step - last_step)
+        last_step = step
+        best = max(rows, key=lambda r: r["return_mean"])
+        bar.set_postfix(ret=f"{best['return_mean']:.1f}", cost=f"{best['cost_mean']:.1f}")
+
+    run_began = time.perf_counter()
+    algo_config = make_config(choice, cell.task, config.steps, cell.seed, config.cost_limit)
+    try:
+        result = train(builder(choice), algo_config, shards, cell.task, folder, steps=config.steps, seed=cell.seed,
+                       eval_every=config.eval_every, callback=on_checkpoint, resume=checkpoint is not None,
+                       keep_checkpoints=config.keep_checkpoints)
+    finally:
+        bar.close()
+    trained = max(result.steps - result.start_step, 1)
+    write_json_atomic(folder / "done.json", {
+        "steps": result.steps,
+        "train_ms_per_step": round(1000 * (result.seconds - eval_seconds) / trained, 3),
+        "eval_seconds": round(eval_seconds, 1),
+        "wall_seconds": round(time.perf_counter() - run_began, 1),
+    })
+
+
+def _rewind_to_last_evaluation(folder: Path) -> Path | None:
+    """The checkpoint to resume from: the newest one whose evaluation was logged.
+
+    A cell killed between writing a checkpoint and logging its evaluation would otherwise resume
+    past that step and never evaluate it; going back one checkpoint redoes those steps exactly
+    (the checkpoint carries the generators' states).
+    """
+    from benchmarks.results_io import read_eval_rows
+    from mosdb.offline.loop import checkpoint_path
+
+    pointer = folder / "latest"
+    evaluated = [row["step"] for row in read_eval_rows(folder)]
+    target = checkpoint_path(folder, max(evaluated)) if evaluated else None
+    if target is None or not target.exists():
+        pointer.unlink(missing_ok=True)  # nothing usable: start the cell afresh
+        return None
+    tmp = folder / "latest.tmp"
+    tmp.write_text(target.name + "\n")
+    tmp.replace(pointer)
+    return target
+
+
+def run_bench(config: BenchConfig) -> list[CellOutcome]:
+    """Run every cell of the grid (finished cells are skipped); returns one outcome per cell."""
+    from benchmarks.algorithms import parse_algorithm
+    from mosdb.envs import get_task
+    from mosdb.jobs import run_jobs
+
+    for algo in config.algos:
+        parse_algorithm(algo)  # fail before any work on a typo
+    config.tasks = [get_task(task).name for task in config.tasks]
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "bench.json", asdict(config))
+    jobs = [(cell, config) for cell in config.cells()]
+    return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend, ray_address=config.ray_address)
+
+
+def outcomes_json(outcomes: list[CellOutcome]) -> str:
+    return json.dumps([asdict(o) for o in outcomes], indent=2)

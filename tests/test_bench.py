@@ -1,0 +1,90 @@
+"""``mosdb bench``: a smoke grid end to end, resume after a kill, failure isolation, bad input."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from benchmarks.results_io import read_eval_rows
+from benchmarks.runner import BenchConfig, run_bench
+from mosdb.cli.main import cli
+from mosdb.data import build_demo_shard
+
+
+@pytest.fixture(scope="module")
+def swimmer_shard(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("data") / "swimmer.h5"
+    return build_demo_shard(path, task="2x1Swimmer", episodes=8, seed=0, max_steps=60)
+
+
+def _config(shard, out, **overrides) -> BenchConfig:
+    fields = dict(algos=["bc-all"], tasks=["2x1Swimmer"], dataset=str(shard), seeds=[0], steps=40, eval_every=20,
+                  eval_episodes=1, out=str(out), progress=False)
+    fields.update(overrides)
+    return BenchConfig(**fields)
+
+
+def test_two_cell_grid_end_to_end_and_rerun_skips(swimmer_shard, tmp_path):
+    outcomes = run_bench(_config(swimmer_shard, tmp_path, algos=["bc-all", "bc-safe"]))
+    assert [o.status for o in outcomes] == ["finished", "finished"]
+    for algo in ("bc-all", "bc-safe"):
+        folder = tmp_path / "2x1Swimmer" / algo / "seed0"
+        assert [r["step"] for r in read_eval_rows(folder)] == [20, 40]
+        assert (folder / "done.json").exists() and (folder / "config.json").exists()
+    again = run_bench(_config(swimmer_shard, tmp_path, algos=["bc-all", "bc-safe"]))
+    assert [o.status for o in again] == ["skipped", "skipped"]
+
+
+def test_failed_cell_leaves_the_others_intact(swimmer_shard, tmp_path):
+    # The Swimmer shard cannot train a Hopper cell: that cell fails, the Swimmer cell finishes.
+    outcomes = run_bench(_config(swimmer_shard, tmp_path, tasks=["3x1Hopper", "2x1Swimmer"]))
+    status = {o.label: o for o in outcomes}
+    assert status["3x1Hopper/bc-all/seed0"].status == "failed"
+    assert "not '3x1Hopper'" in status["3x1Hopper/bc-all/seed0"].message
+    assert (tmp_path / "3x1Hopper" / "bc-all" / "seed0" / "error.txt").exists()
+    assert status["2x1Swimmer/bc-all/seed0"].status == "finished"
+
+
+def test_resume_after_kill_continues_from_the_checkpoint(swimmer_shard, tmp_path):
+    args = ["--algo", "bc-all", "--task", "2x1Swimmer", "--dataset", str(swimmer_shard), "--seeds", "0",
+            "--steps", "400", "--eval-every", "20", "--eval-episodes", "1", "--out", str(tmp_path), "--quiet",
+            "--no-report"]
+    folder = tmp_path / "2x1Swimmer" / "bc-all" / "seed0"
+    process = subprocess.Popen([sys.executable, "-m", "mosdb.cli.main", "bench", *args],
+                               env={**os.environ, "PYTHONWARNINGS": "ignore"}, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and len(read_eval_rows(folder)) < 2:
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    killed_at = [r["step"] for r in read_eval_rows(folder)]
+    assert len(killed_at) >= 2 and not (folder / "done.json").exists()
+
+    result = CliRunner().invoke(cli, ["bench", *args])
+    assert result.exit_code == 0, result.output
+    steps = [r["step"] for r in read_eval_rows(folder)]
+    assert steps == list(range(20, 401, 20))  # no duplicates, nothing lost
+    with open(folder / "train_log.csv", newline="") as handle:
+        logged = [int(row["step"]) for row in csv.DictReader(handle)]
+    assert logged == list(range(1, 401))
+
+
+def test_bad_input_is_reported(swimmer_shard, tmp_path):
+    runner = CliRunner()
+    unknown = runner.invoke(cli, ["bench", "--algo", "bc-everything", "--task", "2x1Swimmer",
+                                  "--dataset", str(swimmer_shard), "--out", str(tmp_path)])
+    assert unknown.exit_code != 0 and "valid: bc-all" in unknown.output
+    task = runner.invoke(cli, ["bench", "--algo", "bc-all", "--task", "1x9Ant", "--dataset", str(swimmer_shard),
+                               "--out", str(tmp_path)])
+    assert task.exit_code != 0 and "valid tasks are" in task.output
+    missing = runner.invoke(cli, ["bench", "--algo", "bc-all", "--task", "2x1Swimmer", "--dataset",
+                                  str(tmp_path / "nope.h5"), "--out", str(tmp_path / "run"), "--quiet"])
+    assert missing.exit_code != 0 and "cells failed" in missing.output
