@@ -1,0 +1,86 @@
+"""``mosdb collect``: train MAPPO-L / MACPO on tasks and record every episode into shards.
+
+A thin layer over :mod:`collectors.sweep`; torch and the collectors are imported only when the
+command runs, so ``mosdb --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+def _split(text: str, kind=str) -> list:
+    items = [t.strip() for t in str(text).split(",") if t.strip()]
+    if not items:
+        raise click.BadParameter(f"expected a value or a comma-separated list, got {text!r}")
+    try:
+        return [kind(t) for t in items]
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+
+
+def _overrides(pairs: tuple[str, ...]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise click.BadParameter(f"--set expects FIELD=VALUE, got {pair!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+@click.command()
+@click.option("--task", required=True, help="Task short name or id; a comma-separated list sweeps.")
+@click.option("--algo", default="mappo-lag", show_default=True,
+              help="mappo-lag or macpo; a comma-separated list sweeps.")
+@click.option("--cost-limit", default="25", show_default=True, help="Episode cost limit(s), e.g. 25,15,5.")
+@click.option("--steps", type=int, default=200_000, show_default=True,
+              help="Env steps per run (the default is a small collection: a few minutes on 2 cores).")
+@click.option("--seed", default="0", show_default=True, help="Seed(s), e.g. 0,1,2.")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Output folder (runs go to OUT/<task>/<algo>-<limit>/seed<seed>). [default: $MOSDB_HOME/collect]")
+@click.option("--resume", is_flag=True, help="Continue each run from its last snapshot (finished runs are kept).")
+@click.option("--workers", type=int, default=1, show_default=True, help="Local parallel runs (process pool).")
+@click.option("--backend", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="Run the jobs locally or on a Ray cluster (needs pip install 'mosdb[ray]').")
+@click.option("--ray-address", default=None, help="Ray cluster address (default: RAY_ADDRESS or a local Ray).")
+@click.option("--num-envs", type=int, default=10, show_default=True, help="Rollout envs per run.")
+@click.option("--rollout-length", type=int, default=1000, show_default=True, help="Steps per env per iteration.")
+@click.option("--snapshot-every", type=int, default=10, show_default=True,
+              help="Iterations between kept snapshots (one shard each).")
+@click.option("--eval-episodes", type=int, default=4, show_default=True,
+              help="Deterministic evaluation episodes per snapshot.")
+@click.option("--faithful", is_flag=True, help="SafePO's exact update schedule and multiplier rule.")
+@click.option("--set", "overrides", multiple=True, metavar="FIELD=VALUE",
+              help="Set an algorithm-config field, e.g. --set num_minibatches=4 (repeatable).")
+@click.option("--torch-threads", type=int, default=1, show_default=True, help="torch threads per run.")
+@click.option("--episode-len", type=int, default=None, hidden=True, help="Override the episode length (tests).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON record per run.")
+def collect(task, algo, cost_limit, steps, seed, out, resume, workers, backend, ray_address, num_envs,
+            rollout_length, snapshot_every, eval_episodes, faithful, overrides, torch_threads, episode_len,
+            quiet, as_json) -> None:
+    """Train MAPPO-Lagrangian or MACPO and stream every episode into shards."""
+    from collectors.sweep import expand, run_jobs
+    from mosdb.envs import get_task
+    from mosdb.paths import mosdb_home
+
+    tasks = [get_task(t).name for t in _split(task)]
+    try:
+        jobs = expand(tasks, _split(algo), _split(cost_limit, float), _split(seed, int),
+                      out if out is not None else mosdb_home() / "collect", faithful=faithful,
+                      overrides=_overrides(overrides), resume=resume, total_steps=steps, num_envs=num_envs,
+                      rollout_length=rollout_length, snapshot_every=snapshot_every,
+                      eval_episodes=eval_episodes, torch_threads=torch_threads, episode_len=episode_len)
+        results = run_jobs(jobs, workers=workers, backend=backend, progress=not quiet and not as_json,
+                           ray_address=ray_address)
+    except (ValueError, RuntimeError, FileExistsError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    if as_json:
+        click.echo(json.dumps(results, indent=2))
+        return
+    for r in results:
+        click.echo(f"{r['task']} {r['algo']} d={r['cost_limit']:g} seed {r['seed']}: {r['shards']} shards, "
+                   f"{r['episodes']} episodes, {r['steps']} steps -> {r['run_dir']}")
