@@ -44,6 +44,7 @@ def test_gae_vectorised_over_envs_and_agents():
 
 
 def _algo(cls, config, seed=0, cost_limit=25.0):
+    config.hidden_size = 16  # small nets: these tests are about the maths, not the width
     torch.manual_seed(seed)
     return cls(config, obs_dim=6, state_dim=4, action_dims=(2, 1), cost_limit=cost_limit, seed=seed)
 
