@@ -101,3 +101,14 @@ def test_report_cli(tmp_path):
     assert bad.exit_code != 0 and "valid formats are" in bad.output
     empty = CliRunner().invoke(cli, ["report", str(tmp_path / "nothing")])
     assert empty.exit_code != 0
+
+
+def test_committed_report_regenerates_byte_identical(tmp_path):
+    """The committed MOSDB-mini tables are exactly what ``mosdb report`` makes of the committed logs."""
+    from pathlib import Path
+
+    run = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "mini"
+    written = write_report(run, tmp_path, plots=False)
+    assert len(written) > 10
+    for path in written:
+        assert path.read_bytes() == (run / "report" / path.name).read_bytes(), path.name
