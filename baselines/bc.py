@@ -72,9 +72,6 @@ class BC(CentralizedAlgorithm):
             self.batches = TransitionBatches(view, spec, config.batch_size, config.observation,
                                              config.reward_scale, config.cost_scale, episodes)
 
-    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.batches.sample(rng)
-
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         loss = F.mse_loss(self.actor(batch["observations"]), batch["actions"])
         self.actor_optim.zero_grad(set_to_none=True)

@@ -20,7 +20,6 @@ from __future__ import annotations
 from copy import deepcopy
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from baselines.common import (
@@ -117,14 +116,6 @@ class BCQLag(CentralizedAlgorithm):
         if dataset is not None:
             self.batches = TransitionBatches(dataset.centralized(), spec, c.batch_size, c.observation,
                                              c.reward_scale, c.cost_scale)
-
-    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.batches.sample(rng)
-
-    def _step(self, name: str, loss: torch.Tensor) -> None:
-        self.optimizers[name].zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizers[name].step()
 
     def _critic_loss(self, critic, critic_old, obs, act, next_obs, signal, not_done) -> torch.Tensor:
         c = self.config

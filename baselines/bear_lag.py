@@ -101,14 +101,6 @@ class BEARLag(CentralizedAlgorithm):
             self.batches = TransitionBatches(dataset.centralized(), spec, c.batch_size, c.observation,
                                              c.reward_scale, c.cost_scale)
 
-    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.batches.sample(rng)
-
-    def _step(self, name: str, loss: torch.Tensor) -> None:
-        self.optimizers[name].zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizers[name].step()
-
     def _critic_loss(self, critic, critic_old, obs, act, next_obs, signal, not_done) -> torch.Tensor:
         c = self.config
         q1, q2 = critic(obs, act)

@@ -111,8 +111,8 @@ class TransitionBatches:
 class CentralizedAlgorithm:
     """Base of the baselines: holds config, task, modules and optimizers; saves and restores them.
 
-    Subclasses set ``name``, fill ``self.modules`` / ``self.optimizers``, and implement ``sample``,
-    ``update`` and ``policy``; extra state (controllers, dual variables) goes through
+    Subclasses set ``name``, fill ``self.modules`` / ``self.optimizers`` (and ``self.batches`` for the
+    default ``sample``), and implement ``update`` and ``policy``; extra state (controllers, dual variables) goes through
     ``extra_state`` / ``load_extra_state``.
     """
 
@@ -123,6 +123,15 @@ class CentralizedAlgorithm:
         self.num_updates = 0
         self.modules: dict[str, torch.nn.Module] = {}
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
+
+    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        return self.batches.sample(rng)
+
+    def _step(self, name: str, loss: torch.Tensor) -> None:
+        """One optimizer step of ``self.optimizers[name]`` on ``loss``."""
+        self.optimizers[name].zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizers[name].step()
 
     def extra_state(self) -> dict:
         return {}

@@ -117,14 +117,6 @@ class COptiDICE(CentralizedAlgorithm):
             self.obs_std = torch.from_numpy(_std(view.states, lambda s: joint_observations(s, spec, c.observation)))
             self.act_std = torch.from_numpy(view.actions.std(0).astype(np.float32))
 
-    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.batches.sample(rng)
-
-    def _step(self, name: str, loss: torch.Tensor) -> None:
-        self.optimizers[name].zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizers[name].step()
-
     def _w(self, obs, next_obs, rewards, costs, not_done, lmbda):
         """nu(s), e_{lambda, nu}(s, a, s') and the optimal ratio w(s, a)."""
         nu_s, _ = self.nu.predict(obs)

@@ -105,14 +105,6 @@ class CPQ(CentralizedAlgorithm):
             self.batches = TransitionBatches(dataset.centralized(), spec, c.batch_size, c.observation,
                                              c.reward_scale, c.cost_scale)
 
-    def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        return self.batches.sample(rng)
-
-    def _step(self, name: str, loss: torch.Tensor) -> None:
-        self.optimizers[name].zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizers[name].step()
-
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         c = self.config
         obs, act, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
