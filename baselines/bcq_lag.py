@@ -36,8 +36,8 @@ from baselines.networks import (
     EnsembleDoubleQCritic,
     PerturbationActor,
     PIDLagrangian,
+    bcq_critic_loss,
     count_parameters,
-    ensemble_mse,
     frozen,
     soft_update,
     vae_loss,
@@ -119,15 +119,9 @@ class BCQLag(CentralizedAlgorithm):
 
     def _critic_loss(self, critic, critic_old, obs, act, next_obs, signal, not_done) -> torch.Tensor:
         c = self.config
-        q1, q2 = critic(obs, act)
-        with torch.no_grad():
-            next_rep = torch.repeat_interleave(next_obs, c.sample_action_num, 0)
-            next_act = self.actor_old(next_rep, self.vae.decode(next_rep))
-            t1, t2, _, _ = critic_old.predict(next_rep, next_act)
-            target = c.lmbda * torch.min(t1, t2) + (1.0 - c.lmbda) * torch.max(t1, t2)
-            target = target.reshape(len(obs), -1).max(1).values
-            backup = signal + c.gamma * not_done * target
-        return ensemble_mse(backup, q1) + ensemble_mse(backup, q2)
+        return bcq_critic_loss(critic, critic_old, obs, act, next_obs, signal, not_done,
+                               lambda x: self.actor_old(x, self.vae.decode(x)),
+                               gamma=c.gamma, lmbda=c.lmbda, num_samples=c.sample_action_num)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         obs, act, next_obs = batch["observations"], batch["actions"], batch["next_observations"]

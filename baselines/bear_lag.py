@@ -36,8 +36,8 @@ from baselines.networks import (
     EnsembleDoubleQCritic,
     PIDLagrangian,
     SquashedGaussianActor,
+    bcq_critic_loss,
     count_parameters,
-    ensemble_mse,
     frozen,
     soft_update,
     vae_loss,
@@ -103,15 +103,9 @@ class BEARLag(CentralizedAlgorithm):
 
     def _critic_loss(self, critic, critic_old, obs, act, next_obs, signal, not_done) -> torch.Tensor:
         c = self.config
-        q1, q2 = critic(obs, act)
-        with torch.no_grad():
-            next_rep = torch.repeat_interleave(next_obs, c.sample_action_num, 0)
-            next_act, _ = self.actor_old(next_rep, with_logprob=False)
-            t1, t2, _, _ = critic_old.predict(next_rep, next_act)
-            target = c.lmbda * torch.min(t1, t2) + (1.0 - c.lmbda) * torch.max(t1, t2)
-            target = target.reshape(len(obs), -1).max(1).values
-            backup = signal + c.gamma * not_done * target
-        return ensemble_mse(backup, q1) + ensemble_mse(backup, q2)
+        return bcq_critic_loss(critic, critic_old, obs, act, next_obs, signal, not_done,
+                               lambda x: self.actor_old(x, with_logprob=False)[0],
+                               gamma=c.gamma, lmbda=c.lmbda, num_samples=c.sample_action_num)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         c = self.config

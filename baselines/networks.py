@@ -160,6 +160,24 @@ def ensemble_mse(target: torch.Tensor, qs: torch.Tensor) -> torch.Tensor:
     return ((qs - target) ** 2).mean(-1).sum()
 
 
+def bcq_critic_loss(critic, critic_old, obs, act, next_obs, signal, not_done, sample_next_actions, *,
+                    gamma: float, lmbda: float, num_samples: int) -> torch.Tensor:
+    """BCQ's critic loss, shared by BCQ-Lag and BEAR-Lag (reward and cost critics alike).
+
+    The target mixes the min and max of the two target ensembles (weight ``lmbda`` on the min) and
+    takes the max over ``num_samples`` next actions drawn by ``sample_next_actions(next_obs_repeated)``.
+    Shapes: obs (B, S), act (B, A), signal and not_done (B,).
+    """
+    q1, q2 = critic(obs, act)
+    with torch.no_grad():
+        next_rep = torch.repeat_interleave(next_obs, num_samples, 0)
+        t1, t2, _, _ = critic_old.predict(next_rep, sample_next_actions(next_rep))
+        target = lmbda * torch.min(t1, t2) + (1.0 - lmbda) * torch.max(t1, t2)
+        target = target.reshape(len(obs), -1).max(1).values
+        backup = signal + gamma * not_done * target
+    return ensemble_mse(backup, q1) + ensemble_mse(backup, q2)
+
+
 class VAE(nn.Module):
     """Conditional VAE of actions given observations (BCQ/BEAR/CPQ); latent clipped to +-0.5 when sampled."""
 
