@@ -44,15 +44,17 @@ def _time_parallel(env, steps: int, seed: int, with_local: bool = False) -> floa
     return steps / (time.process_time() - start)
 
 
-def _time_vector(name: str, num_envs: int, steps: int, seed: int) -> float:
+def time_vector(name: str, num_envs: int, steps: int, seed: int) -> float:
+    """Joint steps per CPU second of a vector env of ``num_envs`` copies under random actions."""
     vec = make_vector_env(name, num_envs, seed=seed)
     vec.reset()
     rng = np.random.default_rng(seed)
     shape = (num_envs, vec.spec.num_agents, vec.max_action_dim)
+    rounds = max(1, steps // num_envs)
     start = time.process_time()
-    for _ in range(steps // num_envs):
+    for _ in range(rounds):
         vec.step(rng.uniform(-1, 1, shape))
-    return (steps // num_envs) * num_envs / (time.process_time() - start)
+    return rounds * num_envs / (time.process_time() - start)
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -72,7 +74,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             best["raw"] = max(best["raw"], _time_parallel(raw_env, args.steps, 0))
             best["wrapper"] = max(best["wrapper"], _time_parallel(env, args.steps, 0))
             best["wrapper_local"] = max(best["wrapper_local"], _time_parallel(env, args.steps, 0, with_local=True))
-            best["vector10"] = max(best["vector10"], _time_vector(name, 10, args.steps, 0))
+            best["vector10"] = max(best["vector10"], time_vector(name, 10, args.steps, 0))
         raw, wrapped, wrapped_local, vector = best["raw"], best["wrapper"], best["wrapper_local"], best["vector10"]
         rows.append({"task": name, **best})
         print(f"{name:<16}{raw:>14,.0f}{wrapped:>10,.0f}{wrapped / raw:>7.2f}{wrapped_local:>15,.0f}"

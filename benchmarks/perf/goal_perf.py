@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from mosdb.envs import make_env, make_vector_env
+from benchmarks.perf.env_perf import time_vector
+from mosdb.envs import make_env
 
 SAFETY_GYMNASIUM = {"Multi-Point1": 425.0, "Multi-Point2": 233.0, "Multi-Ant1": 200.0, "Multi-Ant2": 113.0}
 """Steps/s of SafetyPointMultiGoal1/2-v0 and SafetyAntMultiGoal1/2-v0 (Safety-Gymnasium 1.2.0)."""
@@ -46,18 +47,6 @@ def _time_joint(env, steps: int, seed: int) -> float:
     return steps / (time.process_time() - start)
 
 
-def _time_vector(name: str, num_envs: int, steps: int, seed: int) -> float:
-    vec = make_vector_env(name, num_envs, seed=seed)
-    vec.reset()
-    rng = np.random.default_rng(seed)
-    shape = (num_envs, vec.spec.num_agents, vec.max_action_dim)
-    rounds = max(1, steps // num_envs)
-    start = time.process_time()
-    for _ in range(rounds):
-        vec.step(rng.uniform(-1, 1, shape))
-    return rounds * num_envs / (time.process_time() - start)
-
-
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=1000, help="joint steps per measurement")
@@ -75,7 +64,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             best["step"] = max(best["step"], _time_parallel(env, args.steps, r))
             best["step_joint"] = max(best["step_joint"], _time_joint(env, args.steps, r))
             if not args.no_vector:
-                best["vector10"] = max(best["vector10"], _time_vector(name, 10, args.steps, r))
+                best["vector10"] = max(best["vector10"], time_vector(name, 10, args.steps, r))
         reference = SAFETY_GYMNASIUM.get(name, float("nan"))
         ratio = best["step"] / reference
         rows.append({"task": name, "safety_gymnasium": reference, **best, "ratio": ratio})
