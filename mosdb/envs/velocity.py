@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
-from pettingzoo.utils.env import ParallelEnv
 
-from mosdb.envs.observation import actor_observations
+from mosdb.envs.parallel import JointParallelEnv, JointStep
 from mosdb.envs.registry import TaskSpec, TaskUnavailableError, get_task
 
 # MaMuJoCo's Ant and Humanoid local categories include contact forces, which the v4 global state
@@ -33,24 +31,6 @@ def torso_speed(scenario: str, x_velocity: float, y_velocity: float) -> float:
     return float(abs(x_velocity))
 
 
-@dataclass
-class JointStep:
-    """One step of the joint system, as arrays."""
-
-    state: np.ndarray
-    """float32 (state_dim,): the raw global state after the step."""
-    reward: float
-    cost: float
-    velocity: float
-    terminated: bool
-    truncated: bool
-    info: dict
-    rewards: np.ndarray | None = None
-    """float32 (n,) per-agent rewards where agents differ (goal tasks); None: ``reward`` for all."""
-    costs: np.ndarray | None = None
-    """float32 (n,) per-agent costs where agents differ (goal tasks); None: ``cost`` for all."""
-
-
 def _build_mamujoco(spec: TaskSpec):
     # Imported lazily: gymnasium_robotics import is slow and prints a notice about Adroit envs.
     with warnings.catch_warnings():
@@ -65,7 +45,7 @@ def _build_mamujoco(spec: TaskSpec):
         return MultiAgentMujocoEnv(spec.scenario, spec.agent_conf, agent_obsk=1, gym_env=mujoco_env, **kwargs)
 
 
-class VelocityEnv(ParallelEnv):
+class VelocityEnv(JointParallelEnv):
     """A MOS Velocity task with the PettingZoo parallel API.
 
     Observations are the actor observations (state ⊕ one-hot, z-scored), float32. ``state()`` is the
@@ -101,39 +81,13 @@ class VelocityEnv(ParallelEnv):
         self._state = np.zeros(spec.state_dim, dtype=np.float32)
         self._elapsed = 0
 
-    # -- PettingZoo API -------------------------------------------------------------------------
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        return self.observation_spaces[agent]
+    # -- PettingZoo API (the dict methods come from JointParallelEnv) ---------------------------
+    def _reset_info(self) -> dict:
+        return {"cost": 0.0, "velocity": 0.0}
 
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        return self.action_spaces[agent]
-
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        state = self.reset_joint(seed)
-        self.agents = list(self.possible_agents)
-        info = {"cost": 0.0, "velocity": 0.0}
-        return self._split_observations(state), {agent: dict(info) for agent in self.agents}
-
-    def step(self, actions: dict[str, np.ndarray]):
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agents {missing}; expected one per agent in {self.agents}")
-        joint = np.concatenate([np.ravel(actions[a]) for a in self.possible_agents])
-        result = self.step_joint(joint)
-        observations = self._split_observations(result.state)
+    def _agent_infos(self, result: JointStep) -> list[dict]:
         info = {**result.info, "cost": result.cost, "velocity": result.velocity}
-        agents = list(self.agents)
-        if result.terminated or result.truncated:
-            self.agents = []
-        return (observations,
-                {a: result.reward for a in agents},
-                {a: result.terminated for a in agents},
-                {a: result.truncated for a in agents},
-                {a: dict(info) for a in agents})
-
-    def state(self) -> np.ndarray:
-        """The raw global state (the single-agent v4 observation), float32."""
-        return self._state.copy()
+        return [dict(info) for _ in self.possible_agents]
 
     def close(self) -> None:
         self._mujoco_env.close()
@@ -160,7 +114,3 @@ class VelocityEnv(ParallelEnv):
     def local_observations(self) -> list[np.ndarray]:
         """Each agent's MaMuJoCo ``agent_obsk=1`` observation at the current step, float32."""
         return [self._mamujoco._get_obs_agent(i).astype(np.float32) for i in range(self.spec.num_agents)]
-
-    def _split_observations(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        rows = actor_observations(state, self.spec.num_agents)
-        return {agent: rows[i] for i, agent in enumerate(self.possible_agents)}

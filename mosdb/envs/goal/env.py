@@ -20,15 +20,13 @@ from __future__ import annotations
 import gymnasium
 import mujoco
 import numpy as np
-from pettingzoo.utils.env import ParallelEnv
 
 from mosdb.envs.goal.layout import GOAL_TASKS, Layout, keepouts, sample_goal, sample_layout
 from mosdb.envs.goal.lidar import NUM_BINS, pseudo_lidar
 from mosdb.envs.goal.models import ANT_JOINTS, GOAL_SIZE, HAZARD_SIZE, ROBOTS, VASE_SINK, VASE_SIZE, scene_xml
 from mosdb.envs.goal.vases import VaseFreezer
-from mosdb.envs.observation import actor_observations
+from mosdb.envs.parallel import JointParallelEnv, JointStep
 from mosdb.envs.registry import TaskSpec, TaskUnavailableError, get_task
-from mosdb.envs.velocity import JointStep
 
 FRAME_SKIP = 10
 """Physics steps per env step (Safety-Gymnasium: binomial(10, p=1.0), i.e. always 10)."""
@@ -47,7 +45,7 @@ def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=-1)
 
 
-class GoalEnv(ParallelEnv):
+class GoalEnv(JointParallelEnv):
     """A MOS Goal task with the PettingZoo parallel API and the array path of :class:`VelocityEnv`.
 
     ``infos[agent]`` carries ``cost`` and its parts (``cost_hazards``, ``cost_vases``,
@@ -143,37 +141,14 @@ class GoalEnv(ParallelEnv):
         self._group_starts = np.array([0, 1, 2, 2 + cfg.num_hazards])
         self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
-    # -- PettingZoo API -------------------------------------------------------------------------
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        return self.observation_spaces[agent]
+    # -- PettingZoo API (the dict methods come from JointParallelEnv) ---------------------------
+    def _reset_info(self) -> dict:
+        return {"cost": 0.0}
 
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        return self.action_spaces[agent]
-
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        state = self.reset_joint(seed)
-        self.agents = list(self.possible_agents)
-        return self._split_observations(state), {a: {"cost": 0.0} for a in self.agents}
-
-    def step(self, actions: dict[str, np.ndarray]):
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agents {missing}; expected one per agent in {self.agents}")
-        result = self.step_joint(np.concatenate([np.ravel(actions[a]) for a in self.possible_agents]))
-        agents = list(self.agents)
-        if result.terminated or result.truncated:
-            self.agents = []
-        infos = {a: {"cost": float(result.costs[i]), "goal_met": bool(result.info["goal_met"][i]),
-                     **{key: float(result.info[key][i]) for key in ("cost_hazards", "cost_vases",
-                                                                     "cost_contact_other")}}
-                 for i, a in enumerate(agents)}
-        return (self._split_observations(result.state),
-                {a: float(result.rewards[i]) for i, a in enumerate(agents)},
-                {a: result.terminated for a in agents}, {a: result.truncated for a in agents}, infos)
-
-    def state(self) -> np.ndarray:
-        """The global state (both robots' sensors and lidars), float32 (state_dim,)."""
-        return self._state.copy()
+    def _agent_infos(self, result: JointStep) -> list[dict]:
+        return [{"cost": float(result.costs[i]), "goal_met": bool(result.info["goal_met"][i]),
+                 **{key: float(result.info[key][i]) for key in ("cost_hazards", "cost_vases", "cost_contact_other")}}
+                for i in range(len(self.possible_agents))]
 
     def close(self) -> None:
         pass
@@ -326,6 +301,3 @@ class GoalEnv(ParallelEnv):
         state[self._lidar_dst] = lidar.reshape(-1)
         return state
 
-    def _split_observations(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        rows = actor_observations(state, 2)
-        return {agent: rows[i] for i, agent in enumerate(self.possible_agents)}
