@@ -65,16 +65,18 @@ class VectorVelocityEnv:
     or joint, shape (N, sum of action dims).
     """
 
-    def __init__(self, task: str | TaskSpec, num_envs: int, seed: int = 0, local_observations: bool = True):
+    def __init__(self, task: str | TaskSpec, num_envs: int, seed: int = 0, local_observations: bool = True,
+                 physics: str = "mujoco-2.3"):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.spec = task if isinstance(task, TaskSpec) else get_task(task)
         self.num_envs = num_envs
         if self.spec.suite == "goal":
-            from mosdb.envs.goal.env import GoalEnv as env_class
+            from mosdb.envs.goal.env import GoalEnv
+
+            self.envs = [GoalEnv(self.spec) for _ in range(num_envs)]
         else:
-            env_class = VelocityEnv
-        self.envs = [env_class(self.spec) for _ in range(num_envs)]
+            self.envs = [VelocityEnv(self.spec, physics=physics) for _ in range(num_envs)]
         self.with_local_observations = local_observations
         self.action_dims = self.spec.action_dims
         self.action_offsets = np.concatenate([[0], np.cumsum(self.action_dims)]).astype(int)

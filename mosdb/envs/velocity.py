@@ -11,6 +11,7 @@ import math
 import warnings
 
 import gymnasium
+import mujoco
 import numpy as np
 
 from mosdb.envs.parallel import JointParallelEnv, JointStep
@@ -31,7 +32,46 @@ def torso_speed(scenario: str, x_velocity: float, y_velocity: float) -> float:
     return float(abs(x_velocity))
 
 
-def _build_mamujoco(spec: TaskSpec):
+PHYSICS = ("mujoco-2.3", "stock")
+"""``mujoco-2.3``: the v4 robots as MuJoCo 2.3.3 stepped them for Safety-Gymnasium 1.0.0 (normalized
+reset quaternions, the larger geom margin per contact); ``stock``: the installed MuJoCo's behaviour."""
+
+
+def legacy_contact_margins(model: mujoco.MjModel) -> None:
+    """Make MuJoCo >= 3's summed contact margin equal MuJoCo 2.3's larger-of-two, in place.
+
+    MuJoCo 3 combines the margins of two geoms in contact as ``margin1 + margin2``; 2.3 took the
+    maximum. Where every geom has one margin m (true of every v4 robot), giving each m / 2 makes the
+    sum equal the old maximum for every pair. Models with mixed margins cannot be mapped this way.
+    """
+    margins = np.unique(model.geom_margin)
+    if margins.size > 1:
+        raise ValueError(f"legacy contact margins need one margin for every geom; this model has {margins.tolist()}")
+    model.geom_margin[:] = margins[0] / 2
+
+
+def normalize_free_quaternions(model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+    """Normalize the quaternions of free and ball joints in ``data.qpos``; True if any changed.
+
+    MuJoCo 2.3 wrote the normalized quaternion back into qpos during ``mj_forward``; MuJoCo >= 3
+    normalizes internally only, so a reset that adds noise to qpos leaves it unnormalized.
+    """
+    changed = False
+    for j in range(model.njnt):
+        kind, adr = model.jnt_type[j], model.jnt_qposadr[j]
+        if kind == mujoco.mjtJoint.mjJNT_FREE:
+            adr += 3
+        elif kind != mujoco.mjtJoint.mjJNT_BALL:
+            continue
+        quat = data.qpos[adr:adr + 4]
+        norm = np.linalg.norm(quat)
+        if norm > 0 and norm != 1.0:
+            quat /= norm
+            changed = True
+    return changed
+
+
+def _build_mamujoco(spec: TaskSpec, physics: str = "mujoco-2.3"):
     # Imported lazily: gymnasium_robotics import is slow and prints a notice about Adroit envs.
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -39,6 +79,8 @@ def _build_mamujoco(spec: TaskSpec):
 
         # v4 models: Safety-Gymnasium's global-state dims (v5 Ant adds contact forces, v5 Humanoid drops rows).
         mujoco_env = gymnasium.make(f"{spec.scenario}-v4").unwrapped
+        if physics == "mujoco-2.3":
+            legacy_contact_margins(mujoco_env.model)
         kwargs = {}
         if spec.scenario in _LOCAL_CATEGORIES:
             kwargs["local_categories"] = _LOCAL_CATEGORIES[spec.scenario]
@@ -51,18 +93,23 @@ class VelocityEnv(JointParallelEnv):
     Observations are the actor observations (state ⊕ one-hot, z-scored), float32. ``state()`` is the
     raw global state; :meth:`local_observations` gives MaMuJoCo's ``agent_obsk=1`` observations.
     ``infos[agent]`` carries ``cost`` and ``velocity`` (plus MuJoCo's own entries).
+
+    ``physics`` (see :data:`PHYSICS`): ``mujoco-2.3`` (default) reproduces the reset states and contacts
+    Safety-Gymnasium 1.0.0 had on MuJoCo 2.3.3; ``stock`` keeps the installed MuJoCo's.
     """
 
     metadata = {"name": "mosdb_velocity_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, task: str | TaskSpec):
+    def __init__(self, task: str | TaskSpec, physics: str = "mujoco-2.3"):
+        if physics not in PHYSICS:
+            raise ValueError(f"unknown physics {physics!r}; expected one of {PHYSICS}")
         spec = task if isinstance(task, TaskSpec) else get_task(task)
         if not spec.available:
             raise TaskUnavailableError(f"task {spec.name!r} is unavailable: {spec.reason}")
         if spec.suite != "velocity":
             raise TaskUnavailableError(f"task {spec.name!r} is not a velocity task")
-        self.spec = spec
-        self._mamujoco = _build_mamujoco(spec)
+        self.spec, self.physics = spec, physics
+        self._mamujoco = _build_mamujoco(spec, physics)
         self._mujoco_env = self._mamujoco.single_agent_env
         self.possible_agents = [f"agent_{i}" for i in range(spec.num_agents)]
         self.agents: list[str] = []
@@ -96,6 +143,11 @@ class VelocityEnv(JointParallelEnv):
     def reset_joint(self, seed: int | None = None) -> np.ndarray:
         """Reset the physics; returns the raw global state (float32)."""
         obs, _ = self._mujoco_env.reset(seed=seed)
+        if self.physics == "mujoco-2.3":
+            env = self._mujoco_env
+            if normalize_free_quaternions(env.model, env.data):
+                mujoco.mj_forward(env.model, env.data)
+                obs = env._get_obs()
         self._elapsed = 0
         self._state = obs.astype(np.float32)
         return self._state

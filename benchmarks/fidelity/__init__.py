@@ -1,0 +1,1 @@
+"""Fidelity checks of MOSDB's tasks against the stack Safety-Gymnasium 1.0.0 ran on."""
