@@ -51,6 +51,11 @@ class PolicyConfig:
     """std = sigmoid(log_std / std_x_coef) * std_y_coef."""
     std_y_coef: float = 0.5
     """Upper bound of the action std."""
+    raw_env_actions: bool = False
+    """Send the raw Gaussian sample to the env, as SafePO does (MuJoCo clamps the control, but the
+    v4 control cost is computed on the raw action). False (MOSDB): the sample clipped to the bounds, so
+    the reward is a function of the stored (executed, bounded) action. Shards store the bounded
+    action either way."""
 
     @classmethod
     def from_dict(cls, data: dict):

@@ -54,11 +54,18 @@ class MacpoConfig(PolicyConfig):
     """Scale of the first line-search step (SafePO: 0.1; the original MACPO: 0.27)."""
     max_step_norm: float = 0.5
     """Parameter-space norm the CPO step is capped at before the line search."""
+    kl: str = "true"
+    """Trust-region measure: ``true`` (MOSDB), KL(old || new) of the Gaussians; ``safepo``, SafePO's
+    ``kl`` with the log-std term's sign flipped (see :func:`gaussian_kl`)."""
+
+    def __post_init__(self):
+        if self.kl not in KL_FORMULAS:
+            raise ValueError(f"kl must be one of {KL_FORMULAS}, got {self.kl!r}")
 
     @classmethod
     def safepo(cls, **overrides) -> MacpoConfig:
         """SafePO's MACPO exactly: one full-batch critic and CPO step per agent per iteration."""
-        base = dict(num_epochs=1, num_minibatches=1, fraction_coef=0.1)
+        base = dict(num_epochs=1, num_minibatches=1, fraction_coef=0.1, kl="safepo", raw_env_actions=True)
         return cls(**{**base, **overrides})
 
 
@@ -137,10 +144,23 @@ def conjugate_gradient(fvp, b: torch.Tensor, iters: int, residual_tol: float = 1
     return x
 
 
-def gaussian_kl(mu_old, std_old, mu, std) -> torch.Tensor:
-    """KL(old || new) of diagonal Gaussians, summed over action dims: (B, A) -> (B,)."""
-    return (torch.log(std) - torch.log(std_old) + (std_old ** 2 + (mu_old - mu) ** 2) / (1e-8 + 2 * std ** 2)
-            - 0.5).sum(-1)
+KL_FORMULAS = ("true", "safepo")
+
+
+def gaussian_kl(mu_old, std_old, mu, std, formula: str = "true") -> torch.Tensor:
+    """KL(old || new) of diagonal Gaussians, summed over action dims: (B, A) -> (B,).
+
+    ``formula="safepo"`` is SafePO's ``kl``: log sigma_old - log sigma + (sigma_old^2 + (mu_old - mu)^2)
+    / (2 sigma^2) - 1/2, the true KL with the log-ratio's sign flipped. It is not a divergence: at
+    mu = mu_old and r = sigma / sigma_old it is -log r + 1 / (2 r^2) - 1/2, zero at r = 1 but with slope
+    -2 there. A shrinking std is charged to first order (about 2 (1 - r)) where the true KL charges to
+    second order ((1 - r)^2), and a growing std lowers it: under SafePO's trust region the action std
+    hardly shrinks, and the recorded behaviour stays noisy.
+    """
+    log_ratio = torch.log(std) - torch.log(std_old)
+    if formula == "safepo":
+        log_ratio = -log_ratio
+    return (log_ratio + (std_old ** 2 + (mu_old - mu) ** 2) / (1e-8 + 2 * std ** 2) - 0.5).sum(-1)
 
 
 def _flat(tensors) -> torch.Tensor:
@@ -196,7 +216,7 @@ class Macpo(SequentialAgents):
         # Fisher-vector products of the mean KL at the current parameters; the first-order graph
         # is built once per CPO step and reused by every CG iteration (same product as SafePO).
         mu, std = actor(obs)
-        kl = gaussian_kl(mu.detach(), std.detach(), mu, std).mean()
+        kl = gaussian_kl(mu.detach(), std.detach(), mu, std, c.kl).mean()
         kl_grad = _flat(torch.autograd.grad(kl, params, create_graph=True))
 
         def fvp(v: torch.Tensor) -> torch.Tensor:
@@ -222,7 +242,7 @@ class Macpo(SequentialAgents):
                 new_ratio = torch.exp(new_logp - old_logp)
                 new_reward_loss = float(-(new_ratio * m * adv).mean())
                 new_cost_loss = float((new_ratio * m * cost_adv).mean())
-                new_kl = float(gaussian_kl(mu_old, std_old, new_mu, new_std).mean())
+                new_kl = float(gaussian_kl(mu_old, std_old, new_mu, new_std, c.kl).mean())
                 improved = new_reward_loss - reward_loss < 0 if case > 1 else True
                 if new_kl < c.target_kl and improved and new_cost_loss - cost_loss <= max(-constraint, 0.0):
                     return new_kl, case, True

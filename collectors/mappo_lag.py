@@ -64,7 +64,8 @@ class MappoLagConfig(PolicyConfig):
     @classmethod
     def safepo(cls, **overrides) -> MappoLagConfig:
         """SafePO's MAPPO-L exactly: 5 full-batch epochs and its multiplier rule."""
-        base = dict(num_epochs=5, num_minibatches=1, lagrangian="safepo", lambda_init=0.78, lambda_lr=1e-5)
+        base = dict(num_epochs=5, num_minibatches=1, lagrangian="safepo", lambda_init=0.78, lambda_lr=1e-5,
+                    raw_env_actions=True)
         return cls(**{**base, **overrides})
 
 

@@ -45,7 +45,7 @@ from mosdb.data import CollectorInfo, ShardWriter
 from mosdb.envs import get_task
 from mosdb.envs.registry import TaskSpec
 from mosdb.envs.vector import VectorVelocityEnv
-from mosdb.seeding import set_seed
+from mosdb.seeding import derive_seed, set_seed
 
 ALGORITHMS = {"mappo-lag": (MappoLag, MappoLagConfig), "macpo": (Macpo, MacpoConfig)}
 EVAL_SEED_OFFSET = 10_000  # SafePO's eval envs use seed + 10000
@@ -62,7 +62,10 @@ class RunConfig:
     cost_limit: float = 25.0
     """Episode cost limit d."""
     seed: int = 0
-    """Seeds the networks, the action noise, the update order and the env reset seeds."""
+    """The user's seed. The run draws its networks, action noise, update order and training reset
+    seeds from :attr:`run_seed`, derived from (seed, algo, cost_limit), so runs at other limits or with
+    the other algorithm never replay each other's episodes; evaluation resets use ``seed + 10000``
+    for every run, so all runs of one seed are evaluated from the same start states."""
     total_steps: int = 200_000
     """Env steps to train for (rounded up to whole iterations of num_envs x rollout_length). The
     default is the small collection: 20 iterations, a few minutes on 2 cores."""
@@ -80,6 +83,10 @@ class RunConfig:
     """Override the task's episode length (tiny tests only; None keeps the task's 1000)."""
 
     @property
+    def run_seed(self) -> int:
+        return derive_seed(self.seed, self.algo, format_cost(self.cost_limit))
+
+    @property
     def iterations(self) -> int:
         return max(1, math.ceil(self.total_steps / (self.num_envs * self.rollout_length)))
 
@@ -95,7 +102,7 @@ def format_cost(cost_limit: float) -> str:
 
 def make_algorithm(run: RunConfig, algo_config, spec: TaskSpec):
     cls, _ = ALGORITHMS[run.algo]
-    return cls(algo_config, spec.obs_dims[0], spec.state_dim, spec.action_dims, run.cost_limit, run.seed)
+    return cls(algo_config, spec.obs_dims[0], spec.state_dim, spec.action_dims, run.cost_limit, run.run_seed)
 
 
 def save_config(path: Path, run: RunConfig, algo_config) -> None:
@@ -135,8 +142,10 @@ class Collector:
         self.dir = Path(run_dir)
         spec = get_task(run.task)
         self.spec = spec if run.episode_len is None else dataclasses.replace(spec, episode_len=run.episode_len)
+        env_actions = "raw" if algo_config.raw_env_actions else "clipped"
         self.info = CollectorInfo(algo=run.algo, cost_limit=float(run.cost_limit), seed=int(run.seed),
-                                  extra={"run": asdict(run), "algo_config": algo_config.to_dict()})
+                                  extra={"run": asdict(run), "run_seed": run.run_seed, "env_actions": env_actions,
+                                         "algo_config": algo_config.to_dict()})
         self.shards_dir, self.snap_dir = self.dir / "shards", self.dir / "snapshots"
 
     # -- files -------------------------------------------------------------------------------------
@@ -203,10 +212,9 @@ class Collector:
         recorder = EpisodeRecorder(self.spec.action_dims, deterministic=True)
         recorder.begin(info)
         episodes = []
-        low, high = env.action_low, env.action_high
         while recorder.active.any():
-            joint = env.joint_actions(np.clip(actors.act(obs, None), low, high))
-            step = env.step(joint)
+            joint, executed = self._env_actions(env, actors.act(obs, None))
+            step = env.step(executed)
             for ep in recorder.record(joint, step, iteration=version, snapshot_id=version):
                 episodes.append(ep)
             recorder.active &= ~step.done
@@ -224,9 +232,9 @@ class Collector:
         ckpt = self._prepare_dir(resume)
         if ckpt is not None and ckpt["iteration"] >= run.iterations:
             return self.dir
-        rng = set_seed(run.seed)
+        rng = set_seed(run.run_seed)
         algo = make_algorithm(run, self.algo_config, spec)
-        env = VectorVelocityEnv(spec, run.num_envs, seed=run.seed)
+        env = VectorVelocityEnv(spec, run.num_envs, seed=run.run_seed)
         eval_env = VectorVelocityEnv(spec, run.eval_episodes, seed=run.seed + EVAL_SEED_OFFSET) \
             if run.eval_episodes > 0 else None
         recorder = EpisodeRecorder(spec.action_dims)
@@ -308,14 +316,20 @@ class Collector:
                 eval_env.close()
         return self.dir
 
+    def _env_actions(self, env: VectorVelocityEnv, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(bounded joint action to record, joint action sent to the env) for padded per-agent actions."""
+        joint = env.joint_actions(np.clip(actions, env.action_low, env.action_high))
+        if not self.algo_config.raw_env_actions:
+            return joint, joint
+        return joint, env.joint_actions(actions)
+
     def rollout_iteration(self, actors, env, recorder, rollout, rng, it, snapshot_id, writer, bar=None) -> list:
         """Fill ``rollout`` with one iteration of sampled steps, recording finished episodes into ``writer``."""
-        low, high = env.action_low, env.action_high
         obs, finished = rollout.obs[0], []
         for t in range(rollout.steps):
             actions = actors.act(obs, rng)
-            joint = env.joint_actions(np.clip(actions, low, high))
-            step = env.step(joint)
+            joint, executed = self._env_actions(env, actions)
+            step = env.step(executed)
             rollout.actions[t] = actions  # the raw sample: its log-prob is what PPO/CPO reweight
             rollout.rewards[t], rollout.costs[t], rollout.dones[t] = step.rewards, step.costs, step.done
             rollout.obs[t + 1], rollout.states[t + 1] = step.observations, step.states

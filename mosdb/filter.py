@@ -76,6 +76,9 @@ class FilterReport:
     num_downsampled_away: int
     """Trajectories removed from crowded cells."""
     num_kept: int
+    num_duplicates: int = 0
+    """Exact duplicate episodes (same content hash as an earlier one) removed before gridding; not
+    counted in ``num_input``."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready; the grids as nested lists (cost bin first)."""
@@ -83,7 +86,8 @@ class FilterReport:
                 "reward_range": list(self.reward_range), "counts_before": self.counts_before.tolist(),
                 "counts_after": self.counts_after.tolist(), "num_input": self.num_input,
                 "num_out_of_range": self.num_out_of_range, "num_dropped_sparse": self.num_dropped_sparse,
-                "num_downsampled_away": self.num_downsampled_away, "num_kept": self.num_kept}
+                "num_downsampled_away": self.num_downsampled_away, "num_kept": self.num_kept,
+                "num_duplicates": self.num_duplicates}
 
 
 @dataclass
@@ -176,7 +180,8 @@ def filter_shards(paths: list[str | os.PathLike], out: str | os.PathLike, config
 
     The curated shard records, under ``/provenance``: ``filter`` (config, seed, report) and
     ``sources`` (file name, sha256, counts and collector of every input shard); each episode keeps
-    ``source_shard``/``source_episode``. Its ``cost_limit`` is ``cost_limit``, or the sources' common
+    ``source_shard``/``source_episode``. Exact duplicate episodes (equal :meth:`Episode.content_hash`)
+    keep their first copy only (``report.num_duplicates`` counts the rest). Its ``cost_limit`` is ``cost_limit``, or the sources' common
     value, or, where they differ (the paper pools 25, 15 and 5), their largest; its
     ``collector_algo`` joins the sources' algorithms with ``+``.
     """
@@ -188,7 +193,13 @@ def filter_shards(paths: list[str | os.PathLike], out: str | os.PathLike, config
     if any(out.resolve() == p.resolve() for p in paths):
         raise ShardError(out, "the output would overwrite one of the input shards")
     ds = open_dataset(paths)
-    result = grid_filter(ds.episode_cost_returns(), ds.episode_returns(), config, np.random.default_rng(seed))
+    # Exact copies first (runs that replayed each other): a cell's sparse rule cannot drop an outlier
+    # that comes in three copies, and copies would skew the density.
+    unique = np.flatnonzero(~ds.duplicate_mask())
+    result = grid_filter(ds.episode_cost_returns()[unique], ds.episode_returns()[unique], config,
+                         np.random.default_rng(seed))
+    result.kept = unique[result.kept]
+    result.report.num_duplicates = len(ds) - unique.size
     metas = ds.shard_metadata
     sources = [{"file": p.name, "sha256": sha256_file(p), "num_episodes": m["num_episodes"],
                 "num_steps": m["num_steps"], "collector_algo": m["collector_algo"], "cost_limit": m["cost_limit"],

@@ -16,3 +16,15 @@ def set_seed(seed: int) -> np.random.Generator:
 
     torch.manual_seed(seed)
     return np.random.default_rng(seed)
+
+
+def derive_seed(seed: int, *labels: str) -> int:
+    """A 31-bit seed for one member of a family (e.g. a run's algorithm and cost limit), from ``seed``.
+
+    Different labels give unrelated streams (numpy's SeedSequence mixing), so runs that differ only
+    in a label never replay each other's random numbers; the same inputs always give the same seed.
+    """
+    import zlib
+
+    entropy = [int(seed)] + [zlib.crc32(label.encode()) for label in labels]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0] & 0x7FFFFFFF)

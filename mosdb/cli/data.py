@@ -66,8 +66,8 @@ def filter_command(shards, out, cost_bins, reward_bins, max_per_bin, min_per_bin
     if as_json:
         click.echo(json.dumps({"out": str(out), **r.to_dict()}, indent=2))
         return
-    click.echo(f"kept {r.num_kept} of {r.num_input} episodes -> {out}")
-    click.echo(f"  dropped {r.num_dropped_sparse} in sparse cells (<= {min_per_bin}), "
+    click.echo(f"kept {r.num_kept} of {r.num_input} unique episodes -> {out}")
+    click.echo(f"  dropped {r.num_duplicates} exact duplicate episodes, {r.num_dropped_sparse} in sparse cells (<= {min_per_bin}), "
                f"{r.num_downsampled_away} from crowded cells (> {max_per_bin}), {r.num_out_of_range} out of range")
     click.echo(f"  grid {cost_bins}x{reward_bins} over cost [{r.cost_range[0]:g}, {r.cost_range[1]:g}], "
                f"reward [{r.reward_range[0]:g}, {r.reward_range[1]:g}]; "

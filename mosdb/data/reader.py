@@ -266,6 +266,21 @@ class Dataset:
         with open_h5(self.paths[k]) as f:
             return read_episode(self.paths[k], f, self._names[k][j], self.agent_names)
 
+    def episode_hashes(self) -> list[str]:
+        """Every episode's :meth:`Episode.content_hash`, in dataset order (read once, then cached)."""
+        if "hashes" not in self._cache:
+            self._cache["hashes"] = [ep.content_hash() for ep in self.episodes()]
+        return self._cache["hashes"]
+
+    def duplicate_mask(self) -> np.ndarray:
+        """(E,) bool: True for an episode whose content repeats an earlier one (the first copy is False)."""
+        seen: set[str] = set()
+        mask = np.zeros(len(self), dtype=bool)
+        for i, digest in enumerate(self.episode_hashes()):
+            mask[i] = digest in seen
+            seen.add(digest)
+        return mask
+
     def episode_lengths(self) -> np.ndarray:
         """(E,) int64."""
         return self.table.lengths

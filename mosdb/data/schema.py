@@ -7,6 +7,8 @@ local-observation dim, A_i agent i's action dim.
 
 from __future__ import annotations
 
+import hashlib
+
 import json
 import sys
 from dataclasses import dataclass, field
@@ -110,6 +112,18 @@ class Episode:
     @property
     def length(self) -> int:
         return int(self.rewards.shape[0])
+
+    def content_hash(self) -> str:
+        """sha256 (hex) of what the episode is: states, local observations, actions, rewards, costs,
+        velocities and the end flags. Metadata (seed, iteration, snapshot, provenance) is left out,
+        so two runs that replayed the same episode hash alike."""
+        digest = hashlib.sha256()
+        for array in (self.states, *self.local_observations, *self.actions, self.rewards, self.costs,
+                      self.velocities, self.terminated, self.truncated):
+            array = np.ascontiguousarray(array)
+            digest.update(f"{array.dtype.str}{array.shape}".encode())
+            digest.update(array.tobytes())
+        return digest.hexdigest()
 
     @property
     def num_agents(self) -> int:
