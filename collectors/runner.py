@@ -81,6 +81,13 @@ class RunConfig:
     """torch.set_num_threads for this process (1: deterministic and polite on a shared box)."""
     episode_len: int | None = None
     """Override the task's episode length (tiny tests only; None keeps the task's 1000)."""
+    fork_from: str | None = None
+    """A finished run folder (relative paths are taken from this run's folder) whose final training
+    state this run starts from: its networks, optimisers, normalisers and multiplier, under this run's
+    cost limit and seeds. Iterations continue the parent's numbering; ``total_steps`` counts this
+    run's own steps."""
+    fork_iteration: int = 0
+    """Iterations the parent had trained when forked (set from the parent's checkpoint)."""
 
     @property
     def run_seed(self) -> int:
@@ -88,7 +95,12 @@ class RunConfig:
 
     @property
     def iterations(self) -> int:
+        """This run's own iterations."""
         return max(1, math.ceil(self.total_steps / (self.num_envs * self.rollout_length)))
+
+    @property
+    def last_iteration(self) -> int:
+        return self.fork_iteration + self.iterations
 
     @classmethod
     def from_dict(cls, data: dict) -> RunConfig:
@@ -120,6 +132,28 @@ def _atomic_save(obj, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
     os.replace(tmp, path)
+
+
+def load_fork_point(run_dir: str | os.PathLike, run: RunConfig) -> dict:
+    """The parent's final checkpoint a fork starts from; refuses an unfinished or mismatched parent."""
+    parent = Path(run_dir) / run.fork_from
+    ckpt_path = parent / "checkpoint.pt"
+    if not ckpt_path.exists():
+        raise FileNotFoundError(f"fork parent {parent} has no checkpoint.pt; run it first")
+    parent_run, _ = load_config(parent / "config.json")
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    if ckpt["iteration"] != parent_run.last_iteration:
+        raise RuntimeError(f"fork parent {parent} is unfinished ({ckpt['iteration']} of "
+                           f"{parent_run.last_iteration} iterations); finish it first")
+    if ckpt["iteration"] != run.fork_iteration:
+        raise RuntimeError(f"fork parent {parent} ended at iteration {ckpt['iteration']}, "
+                           f"but this run expects fork_iteration={run.fork_iteration}")
+    if run.fork_iteration % run.snapshot_every:
+        raise ValueError(f"fork_iteration ({run.fork_iteration}) must be a multiple of snapshot_every "
+                         f"({run.snapshot_every}), so that every episode names a kept snapshot")
+    if (parent_run.task, parent_run.algo) != (run.task, run.algo):
+        raise ValueError(f"a fork must keep its parent's task and algorithm ({parent_run.task} {parent_run.algo})")
+    return ckpt
 
 
 def load_snapshot(path: str | os.PathLike) -> tuple[BatchedActors, dict]:
@@ -230,7 +264,7 @@ class Collector:
         run, spec = self.run, self.spec
         torch.set_num_threads(run.torch_threads)
         ckpt = self._prepare_dir(resume)
-        if ckpt is not None and ckpt["iteration"] >= run.iterations:
+        if ckpt is not None and ckpt["iteration"] >= run.last_iteration:
             return self.dir
         rng = set_seed(run.run_seed)
         algo = make_algorithm(run, self.algo_config, spec)
@@ -239,10 +273,13 @@ class Collector:
             if run.eval_episodes > 0 else None
         recorder = EpisodeRecorder(spec.action_dims)
         if ckpt is None:
-            start, shards = 0, []
+            start, shards = run.fork_iteration, []
+            if run.fork_from is not None:
+                algo.load_state_dict(load_fork_point(self.dir, run)["algo"])
+                algo.generator.manual_seed(run.run_seed)  # siblings must not share minibatch orders
             obs, info = env.reset()
             eval_state = eval_env.seed_state() if eval_env is not None else None
-            self._save_snapshot(algo, 0)
+            self._save_snapshot(algo, start)
         else:
             start, shards = ckpt["iteration"], list(ckpt["shards"])
             algo.load_state_dict(ckpt["algo"])
@@ -261,18 +298,18 @@ class Collector:
             return w
 
         actors = algo.batched_actors()
-        if start == 0 and eval_env is not None:
-            writer = open_writer(1, min(K, run.iterations))
+        if start == 0 and eval_env is not None:  # a fork's start policy was evaluated by its parent
+            writer = open_writer(1, min(K, run.last_iteration))
             for ep in self.evaluate(actors, eval_env, eval_state, 0):
                 writer.add(ep)
             eval_state = eval_env.seed_state()
 
         bar = _progress_bar(run, start, progress)
         try:
-            for it in range(start + 1, run.iterations + 1):
+            for it in range(start + 1, run.last_iteration + 1):
                 tic = time.perf_counter()
                 if writer is None:
-                    writer = open_writer(it, min(it - 1 - (it - 1) % K + K, run.iterations))
+                    writer = open_writer(it, min(it - 1 - (it - 1) % K + K, run.last_iteration))
                 snapshot_id = (it - 1) // K * K
                 finished = self.rollout_iteration(actors, env, recorder, rollout, rng, it, snapshot_id, writer, bar)
                 collect_s = time.perf_counter() - tic
@@ -287,7 +324,7 @@ class Collector:
                        "eval_return": float("nan"), "eval_cost": float("nan"),
                        "collect_s": round(collect_s, 3), "update_s": round(time.perf_counter() - tic - collect_s, 3),
                        **{k: round(v, 6) for k, v in sorted(stats.items())}}
-                if it % K == 0 or it == run.iterations:
+                if it % K == 0 or it == run.last_iteration:
                     self._save_snapshot(algo, it)
                     if eval_env is not None:
                         evals = self.evaluate(actors, eval_env, eval_state, it)
@@ -363,7 +400,7 @@ def _progress_bar(run: RunConfig, start: int, enabled: bool):
     from tqdm import tqdm
 
     per = run.num_envs * run.rollout_length
-    return tqdm(total=run.iterations * per, initial=start * per, unit="step", unit_scale=True, dynamic_ncols=True,
+    return tqdm(total=run.last_iteration * per, initial=start * per, unit="step", unit_scale=True, dynamic_ncols=True,
                 desc=f"{run.task} {run.algo} d={format_cost(run.cost_limit)} s{run.seed}")
 
 

@@ -3,7 +3,8 @@
 A MOSDB dataset name reads ``mosdb/<task>/<collector>-<cost limit>[-<variant>]-v<version>``, e.g.
 ``mosdb/2x4Ant/mappo-lag-25-v0`` or ``mosdb/2x4Ant/mixed-25-filtered-v1``:
 
-- ``task``: the task's short name, letters and digits (``2x4Ant``, ``9l8Humanoid``, ``PointMultiGoal1``);
+- ``task``: the task's short name, letters and digits in words joined by ``-`` (``2x4Ant``,
+  ``9l8Humanoid``, ``Multi-Point1``); the task sits between slashes, so its hyphens are unambiguous;
 - ``collector``: lowercase words joined by ``-`` (``mappo-lag``, ``macpo``, ``mixed``); each word starts
   with a letter, so the first all-digit part is the cost limit;
 - ``cost limit``: the collector's cost limit, written canonically (``25``, ``2.5``; no leading zeros, no
@@ -27,7 +28,7 @@ NAMESPACE = "mosdb"
 GRAMMAR = "mosdb/<task>/<collector>-<cost limit>[-<variant>]-v<version>"
 EXAMPLE = "mosdb/2x4Ant/mappo-lag-25-v0"
 
-_TASK = r"[A-Za-z0-9]+"
+_TASK = r"[A-Za-z0-9]+(?:-[A-Za-z0-9]+)*"
 _WORD = r"[a-z][a-z0-9]*"
 _COLLECTOR = rf"{_WORD}(?:-{_WORD})*"
 _COST = r"(?:0|[1-9][0-9]{0,5})(?:\.[0-9]{0,4}[1-9])?"
@@ -69,7 +70,8 @@ class DatasetName:
     def __post_init__(self) -> None:
         # Checked here too, so that every DatasetName, however built, prints as a name that parses back.
         if not re.fullmatch(_TASK, self.task):
-            raise InvalidNameError(f"task {self.task!r} must be letters and digits, e.g. 2x4Ant")
+            raise InvalidNameError(f"task {self.task!r} must be letters and digits (words joined by '-'), "
+                                   "e.g. 2x4Ant or Multi-Point1")
         if not re.fullmatch(_COLLECTOR, self.collector):
             raise InvalidNameError(f"collector {self.collector!r} must be lowercase words joined by '-'")
         if isinstance(self.cost_limit, bool) or not isinstance(self.cost_limit, (int, float)):
