@@ -18,7 +18,7 @@ from typing import Any
 from mosdb.envs.registry import get_task
 from mosdb.names import DatasetName, InvalidNameError
 
-PRESETS = ("lite", "paper")
+PRESETS = ("lite", "paper", "smoke")
 _RUN_KEYS = {"id", "algo", "cost_limit", "steps", "fork", "snapshot_every", "eval_episodes", "num_envs",
              "rollout_length", "seed"}
 

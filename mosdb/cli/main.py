@@ -16,13 +16,14 @@ def cli() -> None:
 def _register() -> None:
     # Subcommands are imported here, not at the top, so each module stays independent of the others.
     from mosdb.cli.bench import bench, report
+    from mosdb.cli.build import build
     from mosdb.cli.collect import collect
     from mosdb.cli.data import COMMANDS as DATA_COMMANDS
     from mosdb.cli.download import download, manifest
     from mosdb.cli.params import params
     from mosdb.cli.tasks import tasks
 
-    for command in (tasks, download, manifest, bench, report, collect, params):
+    for command in (tasks, download, manifest, build, bench, report, collect, params):
         cli.add_command(command)
     for command in DATA_COMMANDS:
         cli.add_command(command)
