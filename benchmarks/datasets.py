@@ -37,5 +37,9 @@ def resolve_dataset(argument: str, task: str) -> list[Path]:
     folder = datasets_dir() / name.path
     shards = sorted(folder.rglob("*.h5")) if folder.is_dir() else []
     if not shards:
-        raise DatasetNotFoundError(f"dataset {text} is not under {folder}; fetch it with `mosdb download {text}`")
+        from mosdb.builder.build import build_hint
+
+        hint = build_hint(text)
+        raise DatasetNotFoundError(f"dataset {text} is not under {folder}; fetch it with `mosdb download {text}`"
+                                   + (f", or: {hint}" if hint else ""))
     return shards

@@ -167,3 +167,13 @@ def test_smoke_build_end_to_end_is_reproducible(tmp_path, monkeypatch):
         manifest = json.loads((tmp_path / f"home{k}" / "datasets" / "manifest.json").read_text())
         assert "mosdb/2x1Swimmer/mappo-lag-25-smoke-v0" in json.dumps(manifest)
     assert shas[0] == shas[1]
+
+
+def test_download_of_an_unpublished_name_prints_the_build_command(tmp_path):
+    (tmp_path / "mirror").mkdir()
+    (tmp_path / "mirror" / "manifest.json").write_text(json.dumps({"format": "mosdb-manifest", "format_version": 1,
+                                                                    "datasets": []}))
+    result = CliRunner().invoke(cli, ["download", "mosdb/Multi-Point1/mappo-lag-25-lite-v0",
+                                      "--mirror", str(tmp_path / "mirror")])
+    assert result.exit_code == 1
+    assert "mosdb build mosdb/Multi-Point1/mappo-lag-25-lite-v0" in result.output and "CPU-hours" in result.output

@@ -255,3 +255,19 @@ def export_card(recipe: Recipe, card_dir: Path) -> Path:
             (dst / "runs").mkdir(exist_ok=True)
             shutil.copy2(progress, dst / "runs" / f"{run.id}.progress.csv")
     return dst
+
+
+def build_hint(text: str) -> str | None:
+    """For a dataset name some recipe builds: the command that builds it here and its estimated time."""
+    from mosdb.builder.recipe import RecipeError, resolve
+
+    if not str(text).startswith("mosdb/"):
+        return None
+    try:
+        recipe = resolve(str(text))
+    except RecipeError:
+        return None
+    plan = estimate(recipe)
+    basis = "measured rates" if plan["measured_rate"] else "an assumed 1000 steps per CPU-second"
+    return (f"{recipe.name} can be built here: mosdb build {recipe.name} "
+            f"(about {plan['cpu_s'] / 3600:.1f} CPU-hours from {basis}; --workers 2 runs two collections at once)")

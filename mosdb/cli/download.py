@@ -77,7 +77,10 @@ def download(
             names, mirror=mirror, dest_dir=dest_dir, progress=False if quiet else None
         )
     except mirror_lib.MirrorError as exc:
-        raise click.ClickException(str(exc)) from exc
+        from mosdb.builder.build import build_hint
+
+        hints = [h for h in (build_hint(n) for n in names) if h]
+        raise click.ClickException("\n".join([str(exc), *hints])) from exc
     if as_json:
         records = [
             {
