@@ -28,25 +28,25 @@ STEPS = 1000
 FIXTURE_STEPS = 12
 
 
-def probe_action(t: int, size: int) -> np.ndarray:
-    return np.clip(0.8 * np.sin(0.1 * t + np.arange(size)), -1.0, 1.0)
+def probe_action(t: int, size: int, amplitude: float = 0.8) -> np.ndarray:
+    return np.clip(amplitude * np.sin(0.1 * t + np.arange(size)), -1.0, 1.0)
 
 
-def reference_trajectory(robot: str, steps: int = STEPS) -> np.ndarray:
+def reference_trajectory(robot: str, steps: int = STEPS, amplitude: float = 0.8) -> np.ndarray:
     """(T+1, state_dim) float64 states of gymnasium's ``<robot>-v4`` under the probe (stops when it terminates)."""
     import gymnasium
 
     env = gymnasium.make(f"{robot}-v4").unwrapped
     states = [env.reset(seed=0)[0]]
     for t in range(steps):
-        obs, _, terminated, _, _ = env.step(probe_action(t, env.action_space.shape[0]))
+        obs, _, terminated, _, _ = env.step(probe_action(t, env.action_space.shape[0], amplitude))
         states.append(obs)
         if terminated:
             break
     return np.asarray(states, dtype=np.float64)
 
 
-def mosdb_trajectory(task: str, physics: str = "mujoco-2.3", steps: int = STEPS) -> np.ndarray:
+def mosdb_trajectory(task: str, physics: str = "mujoco-2.3", steps: int = STEPS, amplitude: float = 0.8) -> np.ndarray:
     """The same probe through MOSDB's ``VelocityEnv.step_joint`` (agents' layout mapped back to actuators)."""
     from mosdb.envs.velocity import VelocityEnv
 
@@ -57,7 +57,7 @@ def mosdb_trajectory(task: str, physics: str = "mujoco-2.3", steps: int = STEPS)
     size = inner.action_space.shape[0]
     for t in range(steps):
         # step_joint writes joint[k] to actuator _action_index[k]: feed it the actuators' values in that order.
-        result = env.step_joint(probe_action(t, size)[env._action_index])
+        result = env.step_joint(probe_action(t, size, amplitude)[env._action_index])
         states.append(inner._get_obs())
         if result.terminated:
             break
@@ -79,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     ref = sub.add_parser("reference", help="record the reference trajectories (run in the reference venv)")
     ref.add_argument("--out", required=True)
     ref.add_argument("--steps", type=int, default=STEPS)
+    ref.add_argument("--amplitude", type=float, default=0.8)
     fix = sub.add_parser("fixture", help="write the small known-answer file the tests use, from a reference .npz")
     fix.add_argument("reference")
     fix.add_argument("--out", default="tests/data/sg_reference_probe.json")
@@ -90,25 +91,28 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "reference":
         robots = sorted(set(ROBOTS.values()))
-        np.savez_compressed(args.out, **{r: reference_trajectory(r, args.steps) for r in robots})
+        trajectories = {r: reference_trajectory(r, args.steps, args.amplitude) for r in robots}
+        np.savez_compressed(args.out, amplitude=args.amplitude, **trajectories)
         return 0
     reference = np.load(args.reference)
     if args.command == "fixture":
         # Reset states of the free-joint robots, and the start of each probe trajectory.
-        fixture = {robot: reference[robot][:FIXTURE_STEPS + 1].tolist() for robot in reference.files}
+        fixture = {robot: reference[robot][:FIXTURE_STEPS + 1].tolist() for robot in reference.files
+                   if robot != "amplitude"}
         with open(args.out, "w") as f:
             json.dump({"made_by": "benchmarks/fidelity/probe.py reference + fixture (gymnasium 0.28.1, "
                                   "mujoco 2.3.3, numpy 1.23.5)", "steps": FIXTURE_STEPS, "states": fixture}, f)
         return 0
     rows = {}
+    amplitude = float(reference["amplitude"]) if "amplitude" in reference.files else 0.8
     for task, robot in ROBOTS.items():
-        ours = mosdb_trajectory(task, args.physics, len(reference[robot]) - 1)
+        ours = mosdb_trajectory(task, args.physics, len(reference[robot]) - 1, amplitude)
         rows[task] = first_divergence(ours, reference[robot], args.tol)
     if args.json:
         json.dump(rows, sys.stdout, indent=2)
         print()
     else:
-        print(f"physics={args.physics}, tolerance {args.tol:g}")
+        print(f"physics={args.physics}, probe amplitude {amplitude:g}, tolerance {args.tol:g}")
         for task, row in rows.items():
             first = "never" if row["first_step"] is None else row["first_step"]
             print(f"{task:16s} first step > tol: {first!s:>6} of {row['steps']:4d}   "

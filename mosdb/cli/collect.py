@@ -52,7 +52,7 @@ def _overrides(pairs: tuple[str, ...]) -> dict[str, str]:
               help="Iterations between kept snapshots (one shard each).")
 @click.option("--eval-episodes", type=int, default=4, show_default=True,
               help="Deterministic evaluation episodes per snapshot.")
-@click.option("--faithful", is_flag=True, help="SafePO's exact update schedule and multiplier rule.")
+@click.option("--faithful", is_flag=True, help="SafePO's exact update schedule, multiplier rule, KL formula (MACPO) and raw env actions.")
 @click.option("--set", "overrides", multiple=True, metavar="FIELD=VALUE",
               help="Set an algorithm-config field, e.g. --set num_minibatches=4 (repeatable).")
 @click.option("--torch-threads", type=int, default=1, show_default=True, help="torch threads per run.")
