@@ -40,8 +40,8 @@ import torch.nn.functional as F
 
 from baselines.common import CentralizedAlgorithm, item, joint_observations, observation_dim, to_tensors
 from baselines.networks import TransformerBlock, count_parameters, normal_log_prob
-from mosdb.offline.augment import relabelled_copies
-from mosdb.offline.transformer import keep_mask
+from mosdb.offline.augment import relabelled_copies, return_bounds
+from mosdb.offline.transformer import init_gpt_weights, keep_mask
 
 
 @dataclass
@@ -136,17 +136,7 @@ class CDTModel(nn.Module):
         self.state_pred_head = nn.Linear(E, state_dim)
         self.cost_pred_head = nn.Linear(E, 2)
         # OSRL's DiagGaussianActor init (orthogonal) is overwritten by this, as in OSRL.
-        self.apply(self._init_weights)
-
-    @staticmethod
-    def _init_weights(module: nn.Module) -> None:
-        if isinstance(module, (nn.Linear, nn.Embedding)):
-            nn.init.normal_(module.weight, mean=0.0, std=0.02)
-            if isinstance(module, nn.Linear) and module.bias is not None:
-                nn.init.zeros_(module.bias)
-        elif isinstance(module, nn.LayerNorm):
-            nn.init.zeros_(module.bias)
-            nn.init.ones_(module.weight)
+        self.apply(init_gpt_weights)
 
     def forward(self, states, actions, returns_to_go, costs_to_go, timesteps):
         """The action mean and log std (B, K, A) from the state tokens, the cost-flag log-probs
@@ -246,8 +236,8 @@ class CDT(CentralizedAlgorithm):
         view = dataset.centralized()
         R, C = view.episode_returns, view.episode_cost_returns
         self.max_return = float(R.max())
-        max_reward = c.max_reward or self.max_return + 0.2 * abs(self.max_return)
-        self.config = c = replace(c, max_reward=max_reward, max_rew_decrease=c.max_rew_decrease or abs(max_reward) / 6)
+        max_reward, max_rew_decrease = return_bounds(self.max_return, c.max_reward, c.max_rew_decrease)
+        self.config = c = replace(c, max_reward=max_reward, max_rew_decrease=max_rew_decrease)
         self.copies = relabelled_copies(C, R, c, np.random.default_rng([c.seed, 1]))
         self.sampler = SequenceSampler(view, c.seq_len, c.batch_size)
 

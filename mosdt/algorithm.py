@@ -74,15 +74,14 @@ class MOSDTAlgorithm:
     # --- data ---
     def _build_sampler(self, dataset) -> None:
         from mosdb.data import SequenceSampler
-        from mosdb.offline.augment import relabelled_copies
+        from mosdb.offline.augment import relabelled_copies, return_bounds
 
         cfg = self.config
         self.data_view = view = dataset.per_agent(cfg.obs_mode)
         R = view.episode_returns
         self.max_return = float(R.max())
-        max_reward = cfg.max_reward or 1.2 * self.max_return
-        self.config = cfg = replace(cfg, max_reward=max_reward,
-                                    max_rew_decrease=cfg.max_rew_decrease or max_reward / 6)
+        max_reward, max_rew_decrease = return_bounds(self.max_return, cfg.max_reward, cfg.max_rew_decrease)
+        self.config = cfg = replace(cfg, max_reward=max_reward, max_rew_decrease=max_rew_decrease)
         self.copies = relabelled_copies(view.episode_cost_returns, R, cfg, np.random.default_rng([cfg.seed, 1]))
         self.sampler = SequenceSampler(view, cfg.seq_len, cfg.batch_size)
 

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mosdb.offline.transformer import TransformerBlock, dropout
+from mosdb.offline.transformer import TransformerBlock, dropout, init_gpt_weights
 from mosdt.config import MOSDTConfig
 
 
@@ -191,6 +191,7 @@ class MOSDT(nn.Module):
                                    heads=num_agents, action_input_dim=num_agents * action_dim)
         else:
             self.teacher = Teacher(cfg, num_agents, action_dim)
+        self.apply(init_gpt_weights)  # CDT's (OSRL's) initialisation, as the paper's MOSDT follows CDT
 
     def student_forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, PolicyOut]:
         """Every agent's student: refined features (B, n, T, D) and PolicyOut (B, n, K, ...)."""

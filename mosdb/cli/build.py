@@ -51,7 +51,8 @@ def build(targets, preset, all_tasks, workers, backend, ray_address, dry_run, ca
         total = 0.0
         for plan in plans:
             rate = plan["measured_rate"]
-            click.echo(f"{plan['name']}  ({'%.0f steps/CPU-s measured' % rate if rate else 'no measured rate; assuming 1000 steps/CPU-s'})")
+            basis = f"{rate:.0f} steps/CPU-s measured" if rate else "no measured rate; assuming 1000 steps/CPU-s"
+            click.echo(f"{plan['name']}  ({basis})")
             for run in plan["runs"]:
                 fork = f"  fork of {run['fork']}" if run["fork"] else ""
                 click.echo(f"  {run['id']:16s} {run['algo']:9s} d={run['cost_limit']:<5g} {run['steps']:>10,d} steps"

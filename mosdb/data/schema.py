@@ -8,7 +8,6 @@ local-observation dim, A_i agent i's action dim.
 from __future__ import annotations
 
 import hashlib
-
 import json
 import sys
 from dataclasses import dataclass, field

@@ -143,6 +143,18 @@ class RelabelledCopies:
         return batch
 
 
+def return_bounds(max_return: float, max_reward: float = 0.0, max_rew_decrease: float = 0.0) -> tuple[float, float]:
+    """CDT's relabelling bounds from the dataset's best return, for CDT and MOSDT alike.
+
+    ``max_reward`` (0: derive) = max_return + 0.2 |max_return| (OSRL's 1.2 x max for positive returns,
+    and still above the best return when it is negative); ``max_rew_decrease`` (0: derive) =
+    |max_reward| / 6, the re-draw radius, kept positive.
+    """
+    max_reward = max_reward or max_return + 0.2 * abs(max_return)
+    max_rew_decrease = max_rew_decrease or max(abs(max_reward) / 6, 1e-6)
+    return float(max_reward), float(max_rew_decrease)
+
+
 def relabelled_copies(cost_returns: np.ndarray, reward_returns: np.ndarray, config,
                       rng: np.random.Generator) -> RelabelledCopies:
     """The real trajectories plus CDT's relabelled copies, with CDT's sampling weights.

@@ -150,3 +150,15 @@ class TransformerBlock(nn.Module):
         attn = self.attention(h, h, h, attn_mask=causal, key_padding_mask=padding_mask, need_weights=False)[0]
         x = x + F.dropout(attn, self.residual_dropout, self.training)
         return x + self.mlp(self.norm2(x))
+
+
+def init_gpt_weights(module: nn.Module) -> None:
+    """OSRL's CDT initialisation (GPT-2's), for ``model.apply``: Linear and Embedding weights N(0, 0.02),
+    zero biases, LayerNorm (1, 0). CDT and MOSDT share it (the paper: MOSDT follows CDT's network)."""
+    if isinstance(module, (nn.Linear, nn.Embedding)):
+        nn.init.normal_(module.weight, mean=0.0, std=0.02)
+        if isinstance(module, nn.Linear) and module.bias is not None:
+            nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.LayerNorm):
+        nn.init.zeros_(module.bias)
+        nn.init.ones_(module.weight)

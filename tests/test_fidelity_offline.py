@@ -1,0 +1,71 @@
+"""Offline-algorithm fidelity: shared init of CDT and MOSDT, return bounds for negative returns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from baselines.cdt import CDT, CDTConfig
+from mosdb.data import CollectorInfo, ShardWriter, open_dataset
+from mosdb.data.demo import synthetic_episode
+from mosdb.envs import get_task
+from mosdb.offline.augment import return_bounds
+from mosdt.algorithm import MOSDTAlgorithm
+from mosdt.config import MOSDTConfig
+from mosdt.model import MOSDT
+
+TINY = {"embed_dim": 32, "num_heads": 4, "seq_len": 4, "batch_size": 6, "warmup_steps": 5}
+
+
+def test_mosdt_uses_cdts_initialisation():
+    torch.manual_seed(0)
+    cfg = MOSDTConfig(**TINY).resolved("2x3HalfCheetah", 1000)
+    model = MOSDT(cfg, 19, (3, 3))
+    linears = [m for m in model.modules() if isinstance(m, (nn.Linear, nn.Embedding))]
+    assert linears
+    for m in linears:
+        assert m.weight.abs().max().item() < 6 * 0.02  # N(0, 0.02): nothing beyond 6 sigma
+        if m.weight.numel() >= 500:
+            assert m.weight.std().item() == pytest.approx(0.02, rel=0.2)
+        if isinstance(m, nn.Linear) and m.bias is not None:
+            assert torch.count_nonzero(m.bias) == 0
+    time_embed = model.students[0].time_embed.weight
+    # N(0, 0.02) over (1004, 32): norm 0.02 sqrt(32128) = 3.6; PyTorch's default N(0, 1) gives 179.
+    assert time_embed.norm().item() == pytest.approx(0.02 * time_embed.numel() ** 0.5, rel=0.05)
+
+
+def test_return_bounds_stay_above_a_negative_best_return():
+    assert return_bounds(10.0) == (12.0, 2.0)  # OSRL's 1.2 x max and max / 6 for positive returns
+    high, radius = return_bounds(-12.0)
+    assert high == pytest.approx(-9.6) and high > -12.0 and radius == pytest.approx(1.6)
+    assert return_bounds(5.0, max_reward=7.0, max_rew_decrease=0.5) == (7.0, 0.5)
+    assert return_bounds(0.0)[1] > 0
+
+
+@pytest.fixture(scope="module")
+def negative_dataset(tmp_path_factory):
+    spec = get_task("2x1Swimmer")
+    rng = np.random.default_rng(0)
+    path = tmp_path_factory.mktemp("neg") / "neg.h5"
+    with ShardWriter(path, spec, CollectorInfo("mappo-lag", 25.0, 0)) as writer:
+        for _ in range(6):
+            ep = synthetic_episode(spec, 12, rng, cost_rate=0.3)
+            ep.rewards[:] = -np.abs(ep.rewards) - 0.1
+            writer.add(ep)
+    return open_dataset(path)
+
+
+def test_mosdt_and_cdt_set_up_on_data_whose_best_return_is_negative(negative_dataset):
+    best = float(negative_dataset.episode_returns().max())
+    assert best < 0
+    mosdt = MOSDTAlgorithm(MOSDTConfig(update_steps=2, **TINY), negative_dataset.spec, negative_dataset)
+    cdt = CDT(CDTConfig(update_steps=2, embedding_dim=32, num_heads=4, seq_len=4, batch_size=6),
+              negative_dataset.spec, negative_dataset)
+    for algo in (mosdt, cdt):
+        assert algo.config.max_reward == pytest.approx(return_bounds(best)[0])
+        assert algo.config.max_rew_decrease > 0
+        batch = algo.sample(np.random.default_rng(0))
+        losses = algo.update(batch)
+        assert all(np.isfinite(float(v)) for v in losses.values())
