@@ -37,6 +37,9 @@ from baselines.common import (
 from baselines.networks import EnsembleQCritic, SquashedGaussianActor, count_parameters, normal_log_prob
 
 
+COST_THRESHOLDS = ("osrl", "per-step")
+
+
 @dataclass
 class COptiDICEConfig(TransitionConfig):
     """COptiDICE hyperparameters (OSRL ``COptiDICETrainConfig``; batch 64 as the paper)."""
@@ -63,6 +66,15 @@ class COptiDICEConfig(TransitionConfig):
     """nu networks."""
     num_chi: int = 2
     """chi networks."""
+    cost_threshold: str = "osrl"
+    """Threshold the weighted per-step cost is held to. ``osrl``: the Q methods' kappa (1 - gamma^T) /
+    ((1 - gamma) T) (2.5 at kappa 25, T 1000, above any per-step cost, so the constraint never binds;
+    kept for comparability with the paper); ``per-step``: kappa / T, the per-step cost of an episode
+    exactly at the limit (0.025)."""
+
+    def __post_init__(self):
+        if self.cost_threshold not in COST_THRESHOLDS:
+            raise ValueError(f"cost_threshold must be one of {COST_THRESHOLDS}, got {self.cost_threshold!r}")
 
 
 def f_divergence(f_type: str):
@@ -101,7 +113,9 @@ class COptiDICE(CentralizedAlgorithm):
         self.chi = EnsembleQCritic(S, 0, c.c_hidden_sizes, c.num_chi)
         self.lmbda = torch.nn.Parameter(torch.ones(1))
         self.tau = torch.nn.Parameter(torch.ones(1))
-        self.qc_thres = qc_threshold(c.cost_limit, c.gamma, c.episode_len or spec.episode_len)
+        episode_len = c.episode_len or spec.episode_len
+        self.qc_thres = (qc_threshold(c.cost_limit, c.gamma, episode_len) if c.cost_threshold == "osrl"
+                         else c.cost_limit / episode_len)
         self.obs_std, self.act_std = torch.zeros(S), torch.zeros(A)
         self.init_proportion = 1.0
         self.modules = {"actor": self.actor, "nu": self.nu, "chi": self.chi}

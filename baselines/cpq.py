@@ -8,12 +8,21 @@ samples whose VAE KL is at or above the batch's 0.75 quantile; ``log alpha += al
 (qc_thres - Qc_ood)`` clamped to [-5, 5]; actor: ``-mean(1[Qc <= q_thres] Q)``; soft updates.
 q_thres is the per-step cost target, qc_thres = 1.5 q_thres.
 
-Quirks kept: Qc_ood averages over all 10 samples with the in-distribution ones counted as 0; the
-actor has no entropy term; acting is the deterministic tanh(mean). Fixed: OSRL computes Qc_ood with
-the *target* cost critic under ``no_grad``, so the OOD penalty never reaches the cost critic (CPQ
-reduces to plain cost FQE); here it is the trained cost critic, with gradient. OSRL feeds the
-pre-tanh policy samples to the VAE and the critic; here they are squashed like every other action.
-The cost target masks terminals; terminals only (not truncations) stop bootstrapping.
+OSRL's formulation is the default, quirks included: Qc_ood comes from the *target* cost critic under
+``no_grad`` on the pre-tanh policy samples (OSRL's ``pi_dist.sample``), so the OOD penalty changes the
+loss value but never its gradient, and the cost critic is plain cost FQE; the reward and cost targets
+draw their own next actions; Qc_ood averages over all 10 samples with the in-distribution ones
+counted as 0; the actor has no entropy term; acting is the deterministic tanh(mean).
+``ood_gradient=True`` is CPQ's intent instead (the trained cost critic, with gradient, on squashed
+samples). It diverges on low-cost data: on a 2x4Ant dataset qc_ood reached 116 against a threshold
+of 3.75, the cost-critic loss 7e3, and the actor's gradient was exactly zero on 332 of 500 steps
+(every Qc above the threshold), while OSRL's formulation stayed bounded (loss about 4.6). Measured
+again here (random-play 2x4Ant shard, 4 x 200 steps, [64, 64] networks, 500 updates, seed 0; the
+test ``test_cpq_cost_critic_stays_bounded_on_low_cost_data``): OSRL's formulation, largest |loss| of
+the last 100 steps 4.7, qc_ood -0.06, no step with a zero actor gradient; ``ood_gradient=True``,
+1749, 70.4 and 230 of 500 steps.
+Fixed in both: the cost target masks terminals (OSRL bootstraps costs through them); terminals only
+(not truncations) stop bootstrapping.
 """
 
 from __future__ import annotations
@@ -77,6 +86,9 @@ class CPQConfig(TransitionConfig):
     """Reward Q networks."""
     num_qc: int = 2
     """Cost Q networks."""
+    ood_gradient: bool = False
+    """False (OSRL): Qc_ood from the target cost critic, no gradient, pre-tanh samples. True: the
+    trained cost critic with gradient on squashed samples (diverges on low-cost data; module doc)."""
 
 
 class CPQ(CentralizedAlgorithm):
@@ -117,19 +129,26 @@ class CPQ(CentralizedAlgorithm):
             q_next, _ = self.critic_old.predict(next_obs, next_act)
             qc_next, _ = self.cost_critic_old.predict(next_obs, next_act)
             backup = batch["rewards"] + c.gamma * not_done * (qc_next <= self.q_thres) * q_next
-            cost_backup = batch["costs"] + c.gamma * not_done * qc_next
         loss_critic = ensemble_mse(backup, self.critic(obs, act))
         self._step("critic", loss_critic)
 
-        # Cost critic: TD toward the target, pushed up on out-of-distribution policy actions.
+        # Cost critic: TD toward the target (its own next-action sample, as OSRL draws), pushed up on
+        # out-of-distribution policy actions.
         B, N = len(obs), c.sample_action_num
         with torch.no_grad():
+            next_act, _ = self.actor(next_obs, with_logprob=False)
+            qc_next, _ = self.cost_critic_old.predict(next_obs, next_act)
+            cost_backup = batch["costs"] + c.gamma * not_done * qc_next
             mu, std = self.actor.distribution(obs)
-            ood_act = torch.tanh(mu + std * torch.randn((N, *mu.shape))).reshape(N * B, -1)
+            ood_act = (mu + std * torch.randn((N, *mu.shape))).reshape(N * B, -1)
+            if c.ood_gradient:
+                ood_act = torch.tanh(ood_act)
             stacked = obs.unsqueeze(0).expand(N, *obs.shape).reshape(N * B, -1)
             kl = VAE.kl(*self.vae.encode(stacked, ood_act)).mean(-1).view(N, B)
             is_ood = (kl >= torch.quantile(kl, 0.75)).float()
-        qc_sampled, _ = self.cost_critic.predict(stacked, ood_act)
+        ood_critic = self.cost_critic if c.ood_gradient else self.cost_critic_old
+        with torch.set_grad_enabled(c.ood_gradient):
+            qc_sampled, _ = ood_critic.predict(stacked, ood_act)
         qc_ood = (is_ood * qc_sampled.view(N, B)).mean(0)  # (B,)
         alpha = float(np.exp(self.log_alpha))
         loss_cost = ensemble_mse(cost_backup, self.cost_critic(obs, act)) - alpha * (qc_ood.mean() - self.qc_thres)

@@ -69,3 +69,46 @@ def test_mosdt_and_cdt_set_up_on_data_whose_best_return_is_negative(negative_dat
         batch = algo.sample(np.random.default_rng(0))
         losses = algo.update(batch)
         assert all(np.isfinite(float(v)) for v in losses.values())
+
+
+@pytest.fixture(scope="module")
+def low_cost_ant(tmp_path_factory):
+    """Random 2x4Ant play: the torso hardly moves, so almost every step costs 0."""
+    from mosdb.data import build_demo_shard
+
+    path = build_demo_shard(tmp_path_factory.mktemp("ant") / "ant.h5", task="2x4Ant", episodes=4, seed=0,
+                            max_steps=200)
+    ds = open_dataset(path)
+    assert ds.episode_cost_returns().max() <= 5
+    return ds
+
+
+def test_cpq_cost_critic_stays_bounded_on_low_cost_data(low_cost_ant):
+    from baselines.cpq import CPQ, CPQConfig
+
+    torch.manual_seed(0)
+    small = [64, 64]
+    algo = CPQ(CPQConfig(a_hidden_sizes=small, c_hidden_sizes=small, vae_hidden_size=64), low_cost_ant.spec,
+               low_cost_ant)
+    rng = np.random.default_rng(0)
+    zero_grad_steps, losses = 0, []
+    for _ in range(500):
+        stats = algo.update(algo.sample(rng))
+        losses.append(stats["cost_critic_loss"])
+        grads = [p.grad for p in algo.actor.parameters() if p.grad is not None]
+        zero_grad_steps += int(all(torch.count_nonzero(g) == 0 for g in grads))
+    assert max(abs(v) for v in losses[-100:]) < 50.0
+    assert stats["qc_ood"] < 10 * algo.qc_thres
+    assert zero_grad_steps < 50  # the actor learns: Qc stays under the threshold on most batches
+
+
+def test_coptidice_threshold_option():
+    from baselines.coptidice import COptiDICE, COptiDICEConfig
+
+    spec = get_task("2x1Swimmer")
+    osrl = COptiDICE(COptiDICEConfig(cost_limit=25.0), spec)
+    per_step = COptiDICE(COptiDICEConfig(cost_limit=25.0, cost_threshold="per-step"), spec)
+    assert osrl.qc_thres == pytest.approx(25 * (1 - 0.99 ** 1000) / (0.01 * 1000))  # 2.5
+    assert per_step.qc_thres == pytest.approx(0.025)
+    with pytest.raises(ValueError, match="cost_threshold"):
+        COptiDICEConfig(cost_threshold="episode")
