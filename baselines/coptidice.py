@@ -36,7 +36,6 @@ from baselines.common import (
 )
 from baselines.networks import EnsembleQCritic, SquashedGaussianActor, count_parameters, normal_log_prob
 
-
 COST_THRESHOLDS = ("osrl", "per-step")
 
 
@@ -181,7 +180,7 @@ class COptiDICE(CentralizedAlgorithm):
         return {"nu_loss": item(nu_loss), "chi_loss": item(chi_loss), "tau_loss": item(tau_loss),
                 "lmbda_loss": item(lmbda_loss), "actor_loss": item(actor_loss), "d_kl": item(d_kl),
                 "td_error": item(e.pow(2).mean()), "lmbda": item(F.softplus(self.lmbda)),
-                "tau": item(F.softplus(self.tau))}
+                "tau": item(F.softplus(self.tau)), "weighted_cost": item(weighted_c)}
 
     def policy(self) -> ActorPolicy:
         return ActorPolicy(self.spec, self.config.observation,

@@ -201,7 +201,9 @@ def filter_shards(paths: list[str | os.PathLike], out: str | os.PathLike, config
     result.kept = unique[result.kept]
     result.report.num_duplicates = len(ds) - unique.size
     metas = ds.shard_metadata
-    sources = [{"file": p.name, "sha256": sha256_file(p), "num_episodes": m["num_episodes"],
+    # Paths relative to the inputs' common folder: unique (runs reuse shard names) and machine-independent.
+    root = Path(os.path.commonpath([p.resolve().parent for p in paths]))
+    sources = [{"file": p.resolve().relative_to(root).as_posix(), "sha256": sha256_file(p), "num_episodes": m["num_episodes"],
                 "num_steps": m["num_steps"], "collector_algo": m["collector_algo"], "cost_limit": m["cost_limit"],
                 "seed": m["seed"]} for p, m in zip(paths, metas, strict=True)]
     limits = [float(m["cost_limit"]) for m in metas]

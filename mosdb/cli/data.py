@@ -77,11 +77,27 @@ def filter_command(shards, out, cost_bins, reward_bins, max_per_bin, min_per_bin
 @click.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def info(files, as_json) -> None:
+@click.option("--quality", is_flag=True,
+              help="Add the quality figures: duplicates, shares around the limit, best safe return against the "
+                   "paper's, and the zero-action and uniform-random reference policies (10 episodes, seed 0).")
+@click.option("--cost-limit", type=float, default=None,
+              help="Limit the quality figures use. [default: the shard's cost_limit]")
+def info(files, as_json, quality, cost_limit) -> None:
     """Counts, return/cost statistics and metadata of a shard (several FILES: read as one dataset)."""
     from mosdb.data.summary import dataset_info
 
-    record = dataset_info(_open(files))
+    ds = _open(files)
+    record = dataset_info(ds)
+    if quality:
+        from mosdb.builder.quality import format_quality
+        from mosdb.builder.quality import quality as quality_record
+        from mosdb.offline.reference import evaluate_references
+
+        limit = float(record["cost_limit"]) if cost_limit is None else cost_limit
+        try:
+            record["quality"] = quality_record(ds, limit, evaluate_references(record["task"]))
+        except ValueError as exc:
+            raise click.ClickException(str(exc)) from None
     if as_json:
         click.echo(json.dumps(record, indent=2))
         return
@@ -101,6 +117,10 @@ def info(files, as_json) -> None:
         f = prov["filter"]
         click.echo(f"  filtered    kept {f['num_kept']} of {f['num_input']} (seed {f['seed']}) from "
                    f"{len(prov['sources'])} shard(s): " + ", ".join(s["file"] for s in prov["sources"]))
+    if "quality" in record:
+        click.echo("  quality")
+        for line in format_quality(record["quality"]):
+            click.echo(f"    {line}")
 
 
 @click.command()
