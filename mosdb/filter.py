@@ -180,18 +180,22 @@ def filter_shards(paths: list[str | os.PathLike], out: str | os.PathLike, config
 
     The curated shard records, under ``/provenance``: ``filter`` (config, seed, report) and
     ``sources`` (file name, sha256, counts and collector of every input shard); each episode keeps
-    ``source_shard``/``source_episode``. Exact duplicate episodes (equal :meth:`Episode.content_hash`)
+    ``source_shard``/``source_episode``. Every input must pass :func:`mosdb.data.validate_shard` (NaN,
+    flags, cost bounds, action bounds, return attributes, ``/index``): a bad input raises
+    :class:`ShardError` naming the file and the problem, and nothing is written. Exact duplicate episodes (equal :meth:`Episode.content_hash`)
     keep their first copy only (``report.num_duplicates`` counts the rest). Its ``cost_limit`` is ``cost_limit``, or the sources' common
     value, or, where they differ (the paper pools 25, 15 and 5), their largest; its
     ``collector_algo`` joins the sources' algorithms with ``+``.
     """
-    from mosdb.data import CollectorInfo, ShardError, ShardLayout, ShardWriter, open_dataset
+    from mosdb.data import CollectorInfo, ShardError, ShardLayout, ShardWriter, open_dataset, validate_shard
 
     config = config or FilterConfig()
     paths = [Path(p) for p in paths]
     out = Path(out)
     if any(out.resolve() == p.resolve() for p in paths):
         raise ShardError(out, "the output would overwrite one of the input shards")
+    for path in paths:  # a curated shard must pass verify: refuse invalid inputs instead of copying them
+        validate_shard(path)
     ds = open_dataset(paths)
     # Exact copies first (runs that replayed each other): a cell's sparse rule cannot drop an outlier
     # that comes in three copies, and copies would skew the density.

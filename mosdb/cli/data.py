@@ -149,12 +149,22 @@ def verify(files, as_json) -> None:
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--out", type=_FILE, default=None, help="PNG to write (default: the first FILE with .png).")
 @click.option("--cost-limit", type=float, default=None, help="Cost limit to draw (default: the file's).")
-def plot(files, out, cost_limit) -> None:
+@click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
+def plot(files, out, cost_limit, force) -> None:
     """Return-cost scatter of every episode, with the cost limit drawn (PNG)."""
     from mosdb.data.summary import plot_returns
 
     out = out or files[0].with_suffix(".png")
+    _check_out(out, files, force)
     click.echo(str(plot_returns(_open(files), out, cost_limit)))
+
+
+def _check_out(out: Path, inputs, force: bool) -> None:
+    """Refuse to overwrite an input, or an existing file without --force."""
+    if any(out.resolve() == Path(p).resolve() for p in inputs):
+        raise click.ClickException(f"--out {out} is one of the input files; choose another name")
+    if out.exists() and not force:
+        raise click.ClickException(f"{out} exists; pass --force to replace it")
 
 
 @click.command()
@@ -162,10 +172,12 @@ def plot(files, out, cost_limit) -> None:
 @click.option("--format", "fmt", type=click.Choice(["dsrl"]), default="dsrl",
               help="dsrl: DSRL's seven flat keys on the centralized view.")
 @click.option("--out", required=True, type=_FILE, help="File to write.")
-def export(files, fmt, out) -> None:
+@click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
+def export(files, fmt, out, force) -> None:
     """Export shards in another library's format (one flat file)."""
     from mosdb.data.summary import export_dsrl
 
+    _check_out(out, files, force)
     ds = _open(files)
     path = export_dsrl(ds, out)
     click.echo(f"wrote {path} ({ds.num_steps} steps, {len(ds)} episodes, format {fmt})")

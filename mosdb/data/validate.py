@@ -157,6 +157,9 @@ def _check_episode(f, name: str, meta: dict, layout: tuple, problems: _Problems)
             problems.add(f"{where}: terminated/truncated must be set at the last step and nowhere before")
     if not ok:
         return T
+    for key, values in (("states", group["states"][()]), ("rewards", rewards), ("costs", costs)):
+        if not np.all(np.isfinite(values)):
+            problems.add(f"{where}/{key}: {int((~np.isfinite(values)).sum())} values are NaN or infinite")
     if spec.suite == "velocity" and (np.any(costs < 0) or np.any(costs > 1)):
         problems.add(f"{where}/costs: velocity-task costs must lie in [0, 1] per step")
     if meta["team_signal"] == "shared" and (np.any(rewards != rewards[:, :1]) or np.any(costs != costs[:, :1])):
