@@ -177,3 +177,38 @@ def test_download_of_an_unpublished_name_prints_the_build_command(tmp_path):
                                       "--mirror", str(tmp_path / "mirror")])
     assert result.exit_code == 1
     assert "mosdb build mosdb/Multi-Point1/mappo-lag-25-lite-v0" in result.output and "CPU-hours" in result.output
+
+
+def _card(task, **quality_overrides):
+    q = {"episodes": 10, "steps": 10_000, "cost_limit": 25.0, "duplicates": 0, "frac_safe": 0.5,
+         "frac_above_limit": 0.5, "frac_above_2x_limit": 0.3, "cost_min": 0.0, "cost_max": 120.0,
+         "return_min": -1.0, "return_max": 20.0, "best_safe_return": 11.0, "paper_max_return": 12.99,
+         "best_safe_fraction_of_paper": 11.0 / 12.99,
+         "references": {"zero": {"return_mean": -1.0, "cost_mean": 2.0, "return_std": 0, "cost_std": 0,
+                                 "episodes": 10},
+                        "random": {"return_mean": 1.5, "cost_mean": 400.0, "return_std": 0, "cost_std": 0,
+                                   "episodes": 10}}}
+    q.update(quality_overrides)
+    from mosdb.builder.quality import targets_met
+
+    q["targets"] = targets_met(q)
+    return {"task": task, "name": f"mosdb/{task}/mappo-lag-25-lite-v0", "quality": q,
+            "raw_quality": {"episodes": 30, "steps": 36_000}, "collect_cpu_s": 3600.0}
+
+
+def test_datasets_table_from_cards(tmp_path):
+    from mosdb.builder.table import END, START, main, rates
+
+    for task, extra in (("2x3HalfCheetah", {"duplicates": 2}), ("2x1Swimmer", {})):
+        (tmp_path / task).mkdir()
+        (tmp_path / task / "card.json").write_text(json.dumps(_card(task, **extra)))
+    (tmp_path / "README.md").write_text(f"intro\n{START}\nold\n{END}\ntail\n")
+    assert main([str(tmp_path), "--rates", str(tmp_path / "rates.json")]) == 0
+    text = (tmp_path / "README.md").read_text()
+    assert text.startswith("intro\n") and text.endswith("tail\n") and "old" not in text
+    rows = [line for line in text.splitlines() if line.startswith("| 2x")]
+    assert rows[0].startswith("| 2x1Swimmer |")  # registry order, not file order
+    assert "11.00 (0.85x of 12.99)" in rows[0] and "-1.0 / 2.0" in rows[0] and "1.5 / 400.0" in rows[0]
+    assert "yes / yes / yes / yes" in rows[0] and "**no** / yes / yes / yes" in rows[1]
+    assert rates([_card("2x1Swimmer")]) == {"2x1Swimmer": 10.0}
+    assert json.loads((tmp_path / "rates.json").read_text())["steps_per_cpu_s"]["2x3HalfCheetah"] == 10.0

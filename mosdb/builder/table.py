@@ -2,6 +2,7 @@
 
     python -m mosdb.builder.table benchmarks/results/datasets             # writes its README.md table
     python -m mosdb.builder.table benchmarks/results/datasets --readme README.md   # also the README's
+    ... --rates mosdb/builder/recipes/rates.json     # the measured rates mosdb build --dry-run uses
 
 The table goes between the markers ``<!-- datasets-table:start -->`` and ``<!-- datasets-table:end -->``
 of each file; text outside them is kept.
@@ -67,13 +68,26 @@ def replace_between_markers(text: str, body: str) -> str:
     return f"{before}{START}\n{body}{END}{after}"
 
 
+def rates(cards: list[dict[str, Any]]) -> dict[str, float]:
+    """Recorded env steps (training and evaluation) per collection CPU-second, per task."""
+    return {c["task"]: round(c["raw_quality"]["steps"] / c["collect_cpu_s"], 1) for c in cards
+            if c.get("collect_cpu_s")}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Write the datasets table from dataset cards.")
     parser.add_argument("folder", type=Path, help="folder of <task>/card.json (e.g. benchmarks/results/datasets)")
     parser.add_argument("--readme", type=Path, action="append", default=[],
                         help="another markdown file whose table to replace (repeatable)")
+    parser.add_argument("--rates", type=Path, default=None,
+                        help="also write the measured collection rates (for mosdb build --dry-run) to this JSON")
     args = parser.parse_args(argv)
-    body = table(load_cards(args.folder))
+    cards = load_cards(args.folder)
+    body = table(cards)
+    if args.rates is not None:
+        record = {"about": "env steps per collection CPU-second, from the cards in " + args.folder.as_posix(),
+                  "steps_per_cpu_s": rates(cards)}
+        args.rates.write_text(json.dumps(record, indent=1) + "\n")
     for path in [args.folder / "README.md", *args.readme]:
         path.write_text(replace_between_markers(path.read_text(), body))
     print(body, end="")
