@@ -51,6 +51,10 @@ class CellRecord:
     params_total: int | None = None
     params_execution: int | None = None
     extra: dict = field(default_factory=dict)
+    config: dict | None = None
+    """What decides the cell's result (``BenchConfig.cell_config``), dataset sha256 included."""
+    config_hash: str | None = None
+    """sha256 of ``config``: a rerun with another hash is refused (``--force`` starts over)."""
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:

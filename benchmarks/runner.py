@@ -62,6 +62,16 @@ class BenchConfig:
     """Newest checkpoints kept per cell (resume needs one)."""
     progress: bool = True
     """Show a progress bar per cell."""
+    force: bool = False
+    """Start over every cell whose saved config differs (else such a rerun is refused)."""
+    dataset_sha256: dict[str, list[str]] = field(default_factory=dict)
+    """Per task, the sha256 of every dataset shard (filled in by :func:`run_bench`, once per run)."""
+
+    def cell_config(self, cell: Cell) -> dict:
+        """Everything that decides a cell's result; its hash is the cell's identity on reruns."""
+        return {"task": cell.task, "algo": cell.algo, "seed": cell.seed, "dataset": self.dataset,
+                "dataset_sha256": self.dataset_sha256.get(cell.task, []), "cost_limit": float(self.cost_limit),
+                "steps": self.steps, "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}
 
     def cells(self) -> list[Cell]:
         return [Cell(task, algo, seed) for task in self.tasks for algo in self.algos for seed in self.seeds]
@@ -78,18 +88,36 @@ class CellOutcome:
 
 def run_cell(job: tuple[Cell, BenchConfig]) -> CellOutcome:
     """Train and evaluate one cell; never raises (a failure is written to ``error.txt``)."""
+    from benchmarks.integrity import BenchIntegrityError, check_cell, folder_lock
+
     cell, config = job
     folder = cell.folder(Path(config.out))
-    if (folder / "done.json").exists():
-        return CellOutcome(cell.label, "skipped", str(folder))
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "error.txt").unlink(missing_ok=True)
     try:
-        _train_cell(cell, config, folder)
-    except Exception as error:  # one cell's failure must not stop the grid
-        (folder / "error.txt").write_text(traceback.format_exc())
-        return CellOutcome(cell.label, "failed", str(folder), f"{type(error).__name__}: {error}")
+        with folder_lock(folder / "cell.lock", f"cell {cell.label}"):
+            state = check_cell(folder, config.cell_config(cell), config.force)
+            if state == "restart":
+                _clear_cell(folder)
+            if state == "same" and (folder / "done.json").exists():
+                return CellOutcome(cell.label, "skipped", str(folder))
+            (folder / "error.txt").unlink(missing_ok=True)
+            try:
+                _train_cell(cell, config, folder)
+            except Exception as error:  # one cell's failure must not stop the grid
+                (folder / "error.txt").write_text(traceback.format_exc())
+                return CellOutcome(cell.label, "failed", str(folder), f"{type(error).__name__}: {error}")
+    except BenchIntegrityError as error:
+        return CellOutcome(cell.label, "failed", str(folder), str(error))
     return CellOutcome(cell.label, "finished", str(folder))
+
+
+def _clear_cell(folder: Path) -> None:
+    """Remove everything a cell wrote (``--force`` on a changed config), keeping its lock file."""
+    import shutil
+
+    for path in folder.iterdir():
+        if path.name == "cell.lock":
+            continue
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
 
 
 def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
@@ -104,10 +132,14 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
     choice = parse_algorithm(cell.algo)
     shards = resolve_dataset(config.dataset, cell.task)
     params = count_params(choice, cell.task)
+    from benchmarks.integrity import config_hash
+
+    cell_config = config.cell_config(cell)
     write_cell_record(folder, CellRecord(
         task=cell.task, algo=cell.algo, seed=cell.seed, dataset=",".join(map(str, shards)),
         cost_limit=config.cost_limit, steps=config.steps, eval_every=config.eval_every,
-        eval_episodes=config.eval_episodes, params_total=params["total"], params_execution=params["execution"]))
+        eval_episodes=config.eval_episodes, params_total=params["total"], params_execution=params["execution"],
+        config=cell_config, config_hash=config_hash(cell_config)))
     checkpoint = _rewind_to_last_evaluation(folder)
     start = int(load_checkpoint(checkpoint)["step"]) if checkpoint is not None else 0
     truncate_eval_rows(folder, start)
@@ -177,17 +209,46 @@ def _rewind_to_last_evaluation(folder: Path) -> Path | None:
 def run_bench(config: BenchConfig) -> list[CellOutcome]:
     """Run every cell of the grid (finished cells are skipped); returns one outcome per cell."""
     from benchmarks.algorithms import parse_algorithm
+    from benchmarks.datasets import resolve_dataset
+    from benchmarks.integrity import check_cell, check_options, dataset_digest, folder_lock
+    from mosdb.data import open_dataset
     from mosdb.envs import get_task
     from mosdb.jobs import run_jobs
 
+    check_options(config.steps, config.eval_every, config.eval_episodes, config.cost_limit, config.seeds,
+                  config.workers, config.torch_threads)
     for algo in config.algos:
         parse_algorithm(algo)  # fail before any work on a typo
     config.tasks = [get_task(task).name for task in config.tasks]
+    # The dataset of every task, checked and hashed once, before any cell starts.
+    for task in config.tasks:
+        shards = resolve_dataset(config.dataset, task)
+        found = open_dataset(shards).metadata["task"]
+        if found != task:
+            raise ValueError(f"dataset {config.dataset!r} for task {task} holds {found} episodes")
+        config.dataset_sha256[task] = dataset_digest(shards)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "bench.json", asdict(config))
-    jobs = [(cell, config) for cell in config.cells()]
-    return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend, ray_address=config.ray_address)
+    with folder_lock(out / "bench.lock", f"run folder {out}"):
+        cells = config.cells()
+        for cell in cells:  # refuse a changed config before any cell runs
+            check_cell(cell.folder(out), config.cell_config(cell), config.force)
+        _record_invocation(out / "bench.json", config)
+        jobs = [(cell, config) for cell in cells]
+        return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend,
+                        ray_address=config.ray_address)
+
+
+def _record_invocation(path: Path, config: BenchConfig) -> None:
+    """Append this invocation to ``bench.json`` (every invocation is kept, newest last)."""
+    from datetime import datetime, timezone
+
+    history = []
+    if path.exists():
+        saved = json.loads(path.read_text())
+        history = saved.get("invocations", [saved])  # a pre-history file held one config
+    history.append({"at": datetime.now(timezone.utc).isoformat(timespec="seconds"), **asdict(config)})
+    write_json_atomic(path, {"invocations": history, "latest": asdict(config)})
 
 
 def outcomes_json(outcomes: list[CellOutcome]) -> str:

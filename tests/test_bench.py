@@ -43,13 +43,25 @@ def test_two_cell_grid_end_to_end_and_rerun_skips(swimmer_shard, tmp_path):
     assert [o.status for o in again] == ["skipped", "skipped"]
 
 
-def test_failed_cell_leaves_the_others_intact(swimmer_shard, tmp_path):
-    # The Swimmer shard cannot train a Hopper cell: that cell fails, the Swimmer cell finishes.
-    outcomes = run_bench(_config(swimmer_shard, tmp_path, tasks=["3x1Hopper", "2x1Swimmer"]))
+def test_failed_cell_leaves_the_others_intact(swimmer_shard, tmp_path, monkeypatch):
+    # One cell's training raises; that cell records its failure, the other finishes.
+    import benchmarks.runner as runner
+
+    build_demo_shard(tmp_path / "data" / "3x1Hopper.h5", task="3x1Hopper", episodes=4, seed=0, max_steps=30)
+    (tmp_path / "data" / "2x1Swimmer.h5").write_bytes(swimmer_shard.read_bytes())
+    original = runner._train_cell
+
+    def failing(cell, config, folder):
+        if cell.task == "3x1Hopper":
+            raise RuntimeError("boom in 3x1Hopper")
+        return original(cell, config, folder)
+
+    monkeypatch.setattr(runner, "_train_cell", failing)
+    outcomes = run_bench(_config(tmp_path / "data" / "{task}.h5", tmp_path / "run", tasks=["3x1Hopper", "2x1Swimmer"]))
     status = {o.label: o for o in outcomes}
     assert status["3x1Hopper/bc-all/seed0"].status == "failed"
-    assert "not '3x1Hopper'" in status["3x1Hopper/bc-all/seed0"].message
-    assert (tmp_path / "3x1Hopper" / "bc-all" / "seed0" / "error.txt").exists()
+    assert "boom in 3x1Hopper" in status["3x1Hopper/bc-all/seed0"].message
+    assert (tmp_path / "run" / "3x1Hopper" / "bc-all" / "seed0" / "error.txt").exists()
     assert status["2x1Swimmer/bc-all/seed0"].status == "finished"
 
 
@@ -87,4 +99,55 @@ def test_bad_input_is_reported(swimmer_shard, tmp_path):
     assert task.exit_code != 0 and "valid tasks are" in task.output
     missing = runner.invoke(cli, ["bench", "--algo", "bc-all", "--task", "2x1Swimmer", "--dataset",
                                   str(tmp_path / "nope.h5"), "--out", str(tmp_path / "run"), "--quiet"])
-    assert missing.exit_code != 0 and "cells failed" in missing.output
+    assert missing.exit_code == 1 and "neither an existing file" in missing.output
+    assert not (tmp_path / "run").exists()  # refused before anything started
+
+
+def test_rerun_with_another_config_is_refused_then_forced(swimmer_shard, tmp_path):
+    from benchmarks.integrity import BenchIntegrityError
+
+    assert [o.status for o in run_bench(_config(swimmer_shard, tmp_path))] == ["finished"]
+    assert [o.status for o in run_bench(_config(swimmer_shard, tmp_path))] == ["skipped"]
+    with pytest.raises(BenchIntegrityError, match=r"eval_episodes: 1 -> 2"):
+        run_bench(_config(swimmer_shard, tmp_path, eval_episodes=2))
+    forced = run_bench(_config(swimmer_shard, tmp_path, eval_episodes=2, force=True))
+    assert [o.status for o in forced] == ["finished"]
+    rows = read_eval_rows(tmp_path / "2x1Swimmer" / "bc-all" / "seed0")
+    assert [r["episodes"] for r in rows] == [2, 2]  # the old rows went with the old config
+    import json
+
+    history = json.loads((tmp_path / "bench.json").read_text())["invocations"]
+    assert len(history) == 3 and history[-1]["eval_episodes"] == 2
+
+
+def test_a_second_bench_on_a_live_folder_is_refused(swimmer_shard, tmp_path):
+    from benchmarks.integrity import BenchIntegrityError, folder_lock
+
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from pathlib import Path; from benchmarks.integrity import folder_lock\n"
+        f"with folder_lock(Path({str(tmp_path / 'bench.lock')!r}), 'x'):\n"
+        "    print('locked', flush=True); time.sleep(60)")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(BenchIntegrityError, match="in use by another mosdb bench"):
+            run_bench(_config(swimmer_shard, tmp_path))
+    finally:
+        holder.kill()
+        holder.wait()
+    with folder_lock(tmp_path / "bench.lock", "x"):  # released when its holder died
+        pass
+
+
+@pytest.mark.parametrize("overrides,message", [
+    ({"steps": -5}, "--steps must be >= 1"), ({"eval_every": 0}, "--eval-every"),
+    ({"eval_episodes": 0}, "--eval-episodes"), ({"cost_limit": float("nan")}, "--cost-limit"),
+    ({"seeds": [0, 0]}, "--seeds repeat")])
+def test_numeric_options_are_range_checked_before_anything_starts(swimmer_shard, tmp_path, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        run_bench(_config(swimmer_shard, tmp_path / "run", **overrides))
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_dataset_of_another_task_is_refused(swimmer_shard, tmp_path):
+    with pytest.raises(ValueError, match="holds 2x1Swimmer episodes"):
+        run_bench(_config(swimmer_shard, tmp_path, tasks=["2x3HalfCheetah"]))

@@ -26,11 +26,13 @@ def _csv(value: str) -> list[str]:
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", help="Where cells run.")
 @click.option("--ray-address", default=None, help="Ray cluster address.")
 @click.option("--torch-threads", type=int, default=1, help="torch threads per cell.")
+@click.option("--force", is_flag=True,
+              help="Start over every cell whose saved config differs (a rerun with other options is refused otherwise).")
 @click.option("--report/--no-report", "make_report", default=True, help="Write the report when the grid ends.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the cell outcomes as JSON.")
 def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_limit, out, workers, backend,
-          ray_address, torch_threads, make_report, quiet, as_json) -> None:
+          ray_address, torch_threads, force, make_report, quiet, as_json) -> None:
     """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
     from benchmarks.runner import BenchConfig, outcomes_json, run_bench
     from mosdb.envs.registry import UnknownTaskError
@@ -43,10 +45,11 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
                          eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=cost_limit,
                          out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
-                         ray_address=ray_address, torch_threads=torch_threads, progress=not quiet and not as_json)
+                         ray_address=ray_address, torch_threads=torch_threads, progress=not quiet and not as_json,
+                         force=force)
     try:
         outcomes = run_bench(config)
-    except (ValueError, UnknownTaskError, RuntimeError) as error:
+    except (ValueError, UnknownTaskError, RuntimeError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from None
     if as_json:
         click.echo(outcomes_json(outcomes))
