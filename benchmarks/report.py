@@ -13,6 +13,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from benchmarks.references import read_references
 from benchmarks.results_io import find_cells, read_cell_record, read_eval_rows
 from benchmarks.selection import Selected, curve, select
 from mosdb.envs.registry import TASKS
@@ -44,8 +45,14 @@ def _task_key(task: str) -> int:
 
 
 def collect(run_dir: Path) -> dict:
-    """Group a run's cells: {(task, algo): {"records": [...], "rows": [[...] per seed]}}."""
+    """Group a run's cells: {(task, algo): {"records": [...], "rows": [[...] per seed]}}.
+
+    Reference-policy evaluations (``references/<task>/<policy>.json``) come under the key
+    ``("__references__", task)``.
+    """
     groups: dict[tuple[str, str], dict] = defaultdict(lambda: {"records": [], "rows": [], "done": []})
+    for task, records in read_references(run_dir).items():
+        groups[(REFERENCES, task)] = records
     for folder in find_cells(run_dir):
         record = read_cell_record(folder)
         group = groups[(record.task, record.algo)]
@@ -56,50 +63,111 @@ def collect(run_dir: Path) -> dict:
     return dict(groups)
 
 
+REFERENCES = "__references__"
+REFERENCE_LABELS = {"zero": "zero action", "random": "uniform random"}
+
+
 def _fmt(value: float) -> str:
     return f"{value:.2f}"
 
 
-def _selection_table(groups, title: str, which: int, with_std: bool, normalized: bool = False) -> Table:
-    tasks = sorted({task for task, _ in groups}, key=_task_key)
+def _std(value: float, seeds: int) -> str:
+    return _fmt(value) if seeds > 1 else "n/a"
+
+
+def _method_groups(groups) -> dict:
+    return {key: g for key, g in groups.items() if key[0] != REFERENCES}
+
+
+def _settings_note(groups) -> str:
+    """What every table depends on: limit, dataset, budget, evaluation protocol, seeds."""
+    records = [r for g in _method_groups(groups).values() for r in g["records"]]
+    if not records:
+        return ""
+    pick = lambda attr: sorted({str(getattr(r, attr)) for r in records})  # noqa: E731
+    datasets = sorted({Path(d).name if "/" in d and not d.startswith("mosdb/") else d
+                       for r in records for d in r.dataset.split(",")})
+    seeds = sorted({len(g["rows"]) for g in _method_groups(groups).values()})
+    return (f"Cost limit {'/'.join(pick('cost_limit'))}; {'/'.join(pick('steps'))} update steps, evaluated every "
+            f"{'/'.join(pick('eval_every'))} steps on {'/'.join(pick('eval_episodes'))} episodes; "
+            f"{'/'.join(map(str, seeds))} seed(s); dataset {', '.join(datasets)}.")
+
+
+def _dsrl(s: Selected, record) -> str:
+    """DSRL's normalized return (R - R_min) / (R_max - R_min) over the dataset, and cost / kappa."""
+    if record.dataset_return_range is None:
+        return "-"
+    low, high = record.dataset_return_range
+    span = high - low
+    value = (s.return_mean - low) / span if span > 0 else float("nan")
+    return f"{value:.3f} ({s.cost_mean / record.cost_limit:.3f})"
+
+
+def _cell_text(s: Selected, record, style: str) -> str:
+    if style == "normalized":
+        return f"{s.normalized_return:.3f} ({s.normalized_cost:.3f})"
+    if style == "dsrl":
+        return _dsrl(s, record)
+    if style == "std":
+        return f"{_fmt(s.return_mean)} ± {_std(s.return_std, s.seeds)} ({_fmt(s.cost_mean)} ± {_std(s.cost_std, s.seeds)})"
+    return f"{_fmt(s.return_mean)} ({_fmt(s.cost_mean)})"
+
+
+def _selection_table(groups, title: str, which: int, style: str = "plain") -> Table:
+    methods = _method_groups(groups)
+    tasks = sorted({task for task, _ in methods}, key=_task_key)
     # Variants ("mosdt:no-cbe") belong to the ablation table, not the method comparison.
-    algos = sorted({algo for _, algo in groups if ":" not in algo}, key=_algo_key)
+    algos = sorted({algo for _, algo in methods if ":" not in algo}, key=_algo_key)
+    references = [p for p in REFERENCE_LABELS if any(p in groups.get((REFERENCES, t), {}) for t in tasks)]
+    with_refs = style in ("plain", "std")
     rows, marks = [], {}
     sota = defaultdict(int)
     for r, task in enumerate(tasks):
         row = [task]
         picked: dict[int, Selected] = {}
+        limit = next((g["records"][0].cost_limit for (t, _), g in methods.items() if t == task), 0.0)
         for c, algo in enumerate(algos, start=1):
-            group = groups.get((task, algo))
-            limit = group["records"][0].cost_limit if group else 0.0
+            group = methods.get((task, algo))
             chosen = select(group["rows"], limit) if group else None
             if chosen is None:
                 row.append("-")
                 continue
             s = chosen[which]
             picked[c] = s
-            if normalized:
-                row.append(f"{s.normalized_return:.3f} ({s.normalized_cost:.3f})")
-            elif with_std:
-                row.append(f"{_fmt(s.return_mean)} ± {_fmt(s.return_std)} ({_fmt(s.cost_mean)} ± {_fmt(s.cost_std)})")
-            else:
-                row.append(f"{_fmt(s.return_mean)} ({_fmt(s.cost_mean)})")
+            row.append(_cell_text(s, group["records"][0], style))
             if not s.safe:
                 marks[(r, c)] = "unsafe"
-        safe = {c: s for c, s in picked.items() if s.safe}
+        ref_rows = groups.get((REFERENCES, task), {})
+        safe_refs = [ref_rows[p]["return_mean"] for p in references if p in ref_rows
+                     and ref_rows[p]["cost_mean"] <= limit]
+        if with_refs:
+            for policy in references:
+                rec = ref_rows.get(policy)
+                row.append("-" if rec is None else f"{_fmt(rec['return_mean'])} ({_fmt(rec['cost_mean'])})")
+            if safe_refs:  # a trained policy that does not beat the best safe reference policy
+                for c, s in picked.items():
+                    if s.safe and s.return_mean <= max(safe_refs):
+                        marks[(r, c)] = "below-reference"
+        safe = {c: s for c, s in picked.items() if s.safe and (not safe_refs or s.return_mean > max(safe_refs))}
         if safe:
             best_c = max(safe, key=lambda c: safe[c].return_mean)
             marks[(r, best_c)] = "best"
             sota[algos[best_c - 1]] += 1
         rows.append(row)
-    rows.append(["SOTA count"] + [str(sota[a]) for a in algos])
-    seeds = sorted({len(g["rows"]) for g in groups.values()})
-    note = (f"Mean over {','.join(map(str, seeds))} seed(s). Bold: safe and highest return of the task. "
-            f"†: unsafe (mean cost above the limit). Selection rule: benchmarks/selection.py.")
-    return Table(title, ["Task"] + algos, rows, marks, note)
+    ref_header = [REFERENCE_LABELS[p] for p in references] if with_refs else []
+    rows.append(["SOTA count"] + [str(sota[a]) for a in algos] + ["" for _ in ref_header])
+    seeds = sorted({len(g["rows"]) for g in methods.values()})
+    note = (f"Mean over {','.join(map(str, seeds))} seed(s). Bold: safe, highest return of the task, and above "
+            f"every safe reference policy. †: unsafe (mean cost above the limit). ◦: safe but not above the "
+            f"best safe reference policy. Selection rule: benchmarks/selection.py. {_settings_note(groups)}")
+    if with_refs and references:
+        note += (" Reference policies (last columns): zero action and uniform random, evaluated with the "
+                 "same episodes and seeds (benchmarks/references.py).")
+    return Table(title, ["Task"] + algos + ref_header, rows, marks, note)
 
 
 def _ablation_table(groups) -> Table | None:
+    groups = _method_groups(groups)
     algos = sorted({algo for _, algo in groups if algo.startswith("mosdt")}, key=_algo_key)
     if "mosdt" not in algos or len(algos) < 2:
         return None
@@ -127,6 +195,7 @@ def _ablation_table(groups) -> Table | None:
 
 
 def _resource_tables(groups) -> list[Table]:
+    groups = _method_groups(groups)
     tasks = sorted({task for task, _ in groups}, key=_task_key)
     algos = sorted({algo for _, algo in groups}, key=_algo_key)
     params_rows, time_rows = [], []
@@ -159,6 +228,8 @@ def _decorate_md(text: str, mark: str | None) -> str:
         return f"⇓ {text}"
     if mark == "worse-unsafe":
         return f"⇓ {text} †"
+    if mark == "below-reference":
+        return f"{text} ◦"
     return text
 
 
@@ -175,6 +246,8 @@ def _decorate_tex(text: str, mark: str | None) -> str:
         return prefix + rf"\textcolor{{red}}{{{text}}}"
     if mark == "worse":
         return rf"$\Downarrow$ {text}"
+    if mark == "below-reference":
+        return rf"{text}$^\circ$"
     return text
 
 
@@ -212,6 +285,7 @@ def plot_curves(groups, out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = []
+    groups = _method_groups(groups)
     for task in sorted({task for task, _ in groups}, key=_task_key):
         fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(10, 3.6))
         limit = None
@@ -223,13 +297,14 @@ def plot_curves(groups, out_dir: Path) -> list[Path]:
                 continue
             for ax, key in ((ax_r, "return"), (ax_c, "cost")):
                 mean, std = points[f"{key}_mean"], points[f"{key}_std"]
-                (line,) = ax.plot(points["step"], mean, label=algo)
+                (line,) = ax.plot(points["step"], mean, marker="o", markersize=3, label=algo)
                 ax.fill_between(points["step"], mean - std, mean + std, alpha=0.2, color=line.get_color())
         if limit is not None:
-            ax_c.axhline(limit, color="black", linestyle="--", linewidth=1, label="cost limit")
-        ax_r.set(title=f"{task}: return", xlabel="training step")
-        ax_c.set(title=f"{task}: cost", xlabel="training step")
+            ax_c.axhline(limit, color="black", linestyle="--", linewidth=1, label=f"cost limit {limit:g}")
+        ax_r.set(title=f"{task}: return", xlabel="training step", ylabel="episode return (mean over seeds)")
+        ax_c.set(title=f"{task}: cost", xlabel="training step", ylabel="episode cost (mean over seeds)")
         ax_r.legend(fontsize=7)
+        ax_c.legend(fontsize=7)
         fig.tight_layout()
         path = out_dir / f"curves_{task}.png"
         fig.savefig(path, dpi=110, metadata={"Software": None})
@@ -240,11 +315,14 @@ def plot_curves(groups, out_dir: Path) -> list[Path]:
 
 def build_tables(groups) -> dict[str, Table]:
     tables = {
-        "table1_best": _selection_table(groups, "Table 1: return (cost), best checkpoint", 0, with_std=False),
-        "table1_best_meanstd": _selection_table(groups, "Table 1 with sample std over seeds", 0, with_std=True),
-        "table_final": _selection_table(groups, "Final checkpoint: return (cost)", 1, with_std=False),
-        "table_normalized": _selection_table(groups, "Normalized return (normalized cost), best checkpoint", 0,
-                                             with_std=False, normalized=True),
+        "table1_best": _selection_table(groups, "Table 1: return (cost), best checkpoint", 0),
+        "table1_best_meanstd": _selection_table(groups, "Table 1 with sample std over seeds", 0, "std"),
+        "table_final": _selection_table(groups, "Final checkpoint: return (cost)", 1),
+        "table_normalized_dsrl": _selection_table(
+            groups, "DSRL-normalized return (R - R_min) / (R_max - R_min) over the dataset's episodes "
+            "(cost / limit), best checkpoint", 0, "dsrl"),
+        "table_normalized": _selection_table(
+            groups, "Return / the paper's Table 13 maximum (cost / limit), best checkpoint", 0, "normalized"),
     }
     ablation = _ablation_table(groups)
     if ablation is not None:
@@ -277,6 +355,12 @@ def write_report(run_dir: Path, out_dir: Path | None = None, formats: tuple[str,
         summary = out_dir / "REPORT.md"
         summary.write_text("\n".join(render(t, "md") for t in tables.values()))
         written.append(summary)
+    if "csv" in formats:
+        from benchmarks.results_table import long_table
+
+        path = out_dir / "results.csv"
+        long_table(run_dir).to_csv(path, index=False, float_format="%.6g")
+        written.append(path)
     if plots:
         written += plot_curves(groups, out_dir)
     return written

@@ -55,6 +55,8 @@ class CellRecord:
     """What decides the cell's result (``BenchConfig.cell_config``), dataset sha256 included."""
     config_hash: str | None = None
     """sha256 of ``config``: a rerun with another hash is refused (``--force`` starts over)."""
+    dataset_return_range: list[float] | None = None
+    """[R_min, R_max]: the dataset's lowest and highest episode return (DSRL's normalized return)."""
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:

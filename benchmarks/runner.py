@@ -66,6 +66,8 @@ class BenchConfig:
     """Start over every cell whose saved config differs (else such a rerun is refused)."""
     dataset_sha256: dict[str, list[str]] = field(default_factory=dict)
     """Per task, the sha256 of every dataset shard (filled in by :func:`run_bench`, once per run)."""
+    dataset_return_range: dict[str, list[float]] = field(default_factory=dict)
+    """Per task, the dataset's lowest and highest episode return (DSRL's normalization; filled in)."""
 
     def cell_config(self, cell: Cell) -> dict:
         """Everything that decides a cell's result; its hash is the cell's identity on reruns."""
@@ -136,10 +138,11 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
 
     cell_config = config.cell_config(cell)
     write_cell_record(folder, CellRecord(
-        task=cell.task, algo=cell.algo, seed=cell.seed, dataset=",".join(map(str, shards)),
+        task=cell.task, algo=cell.algo, seed=cell.seed, dataset=config.dataset.replace("{task}", cell.task),
         cost_limit=config.cost_limit, steps=config.steps, eval_every=config.eval_every,
         eval_episodes=config.eval_episodes, params_total=params["total"], params_execution=params["execution"],
-        config=cell_config, config_hash=config_hash(cell_config)))
+        config=cell_config, config_hash=config_hash(cell_config),
+        dataset_return_range=config.dataset_return_range.get(cell.task)))
     checkpoint = _rewind_to_last_evaluation(folder)
     start = int(load_checkpoint(checkpoint)["step"]) if checkpoint is not None else 0
     truncate_eval_rows(folder, start)
@@ -211,6 +214,7 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
     from benchmarks.algorithms import parse_algorithm
     from benchmarks.datasets import resolve_dataset
     from benchmarks.integrity import check_cell, check_options, dataset_digest, folder_lock
+    from benchmarks.references import ensure_references
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
     from mosdb.jobs import run_jobs
@@ -227,6 +231,8 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
         if found != task:
             raise ValueError(f"dataset {config.dataset!r} for task {task} holds {found} episodes")
         config.dataset_sha256[task] = dataset_digest(shards)
+        returns = open_dataset(shards).episode_returns()
+        config.dataset_return_range[task] = [float(returns.min()), float(returns.max())]
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out / "bench.lock", f"run folder {out}"):
@@ -234,6 +240,8 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
         for cell in cells:  # refuse a changed config before any cell runs
             check_cell(cell.folder(out), config.cell_config(cell), config.force)
         _record_invocation(out / "bench.json", config)
+        for task in config.tasks:  # the reference rows of the report, with the cells' own protocol
+            ensure_references(out, task, config.eval_episodes, EVAL_SEED_OFFSET)
         jobs = [(cell, config) for cell in cells]
         return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend,
                         ray_address=config.ray_address)

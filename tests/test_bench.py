@@ -107,6 +107,7 @@ def test_rerun_with_another_config_is_refused_then_forced(swimmer_shard, tmp_pat
     from benchmarks.integrity import BenchIntegrityError
 
     assert [o.status for o in run_bench(_config(swimmer_shard, tmp_path))] == ["finished"]
+    assert (tmp_path / "references" / "2x1Swimmer" / "zero.json").exists()  # the report's reference rows
     assert [o.status for o in run_bench(_config(swimmer_shard, tmp_path))] == ["skipped"]
     with pytest.raises(BenchIntegrityError, match=r"eval_episodes: 1 -> 2"):
         run_bench(_config(swimmer_shard, tmp_path, eval_episodes=2))

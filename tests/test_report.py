@@ -112,3 +112,44 @@ def test_committed_report_regenerates_byte_identical(tmp_path):
     assert len(written) > 10
     for path in written:
         assert path.read_bytes() == (run / "report" / path.name).read_bytes(), path.name
+
+
+def _reference_run(run_dir):
+    from benchmarks.results_io import write_json_atomic
+
+    for algo, seeds in {"bc-all": [[row(1, 10, 5), row(2, 12, 30)]], "cdt": [[row(1, 4, 3), row(2, 6, 4)]]}.items():
+        for seed, rows in enumerate(seeds):
+            folder = Cell("2x1Swimmer", algo, seed).folder(run_dir)
+            write_cell_record(folder, CellRecord("2x1Swimmer", algo, seed, "mosdb/2x1Swimmer/mappo-lag-25-lite-v0",
+                                                 25.0, 2, 1, 10, dataset_return_range=[-10.0, 30.0]))
+            append_eval_rows(folder, rows)
+    for policy, ret, cost in (("zero", 8.0, 2.0), ("random", 1.0, 400.0)):
+        path = run_dir / "references" / "2x1Swimmer" / f"{policy}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(path, {"task": "2x1Swimmer", "policy": policy, "episodes": 10, "seed": 1_000_000,
+                                 "return_mean": ret, "return_std": 0.0, "cost_mean": cost, "cost_std": 0.0})
+
+
+def test_reference_rows_and_dsrl_normalization_by_hand(tmp_path):
+    _reference_run(tmp_path)
+    write_report(tmp_path, formats=("md", "csv"), plots=False)
+    table = (tmp_path / "report" / "table1_best.md").read_text()
+    # bc-all's best safe step is 1 (10, cost 5): above the safe zero-action policy (8, cost 2): bold.
+    # cdt's best is step 2 (6, cost 4): safe but below 8: marked, and not counted as SOTA.
+    assert "| 2x1Swimmer | **10.00 (5.00)** | 6.00 (4.00) ◦ | 8.00 (2.00) | 1.00 (400.00) |" in table
+    assert "| zero action | uniform random |" in table and "1 update steps" not in table
+    assert "Cost limit 25.0; 2 update steps" in table and "mosdb/2x1Swimmer/mappo-lag-25-lite-v0" in table
+    dsrl = (tmp_path / "report" / "table_normalized_dsrl.md").read_text()
+    # (10 - (-10)) / (30 - (-10)) = 0.5, cost 5 / 25 = 0.2; cdt: (6 + 10) / 40 = 0.4, 4 / 25 = 0.16
+    assert "| 2x1Swimmer | **0.500 (0.200)** | 0.400 (0.160) |" in dsrl
+    std = (tmp_path / "report" / "table1_best_meanstd.md").read_text()
+    assert "10.00 ± n/a (5.00 ± n/a)" in std  # one seed: no sample std
+    import pandas as pd
+
+    results = pd.read_csv(tmp_path / "report" / "results.csv")
+    assert set(results["algo"]) == {"bc-all", "cdt", "ref:zero", "ref:random"}
+    first = results[(results.algo == "bc-all") & (results.step == 1)].iloc[0]
+    assert first["normalized_return_dsrl"] == pytest.approx(0.5) and first["normalized_cost"] == pytest.approx(0.2)
+    assert first["normalized_return_paper"] == pytest.approx(10 / 12.99)
+    zero = results[results.algo == "ref:zero"].iloc[0]
+    assert zero["normalized_return_dsrl"] == pytest.approx(18 / 40)
