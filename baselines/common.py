@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mosdb.envs import actor_observations
+from mosdb.envs.observation import joint_observation
 
 OBSERVATIONS = ("joint", "state")
 
@@ -52,8 +52,7 @@ def joint_observations(states: np.ndarray, spec, mode: str = "joint") -> np.ndar
     """Global states (..., S) -> model inputs (..., observation_dim) float32."""
     if mode == "state":
         return np.asarray(states, dtype=np.float32)
-    obs = actor_observations(states, spec.num_agents)  # (..., n, O)
-    return obs.reshape(*obs.shape[:-2], obs.shape[-2] * obs.shape[-1])
+    return joint_observation(states, spec.num_agents)
 
 
 def qc_threshold(cost_limit: float, gamma: float, episode_len: int) -> float:

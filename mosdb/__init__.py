@@ -8,3 +8,11 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
+
+
+def load_dataset(name_or_path, download: bool = True, mirror: str | None = None):
+    """Open a dataset by path or name (see :func:`mosdb.api.load_dataset`); imported lazily so that
+    ``import mosdb`` stays light."""
+    from mosdb.api import load_dataset as load
+
+    return load(name_or_path, download=download, mirror=mirror)

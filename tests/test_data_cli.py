@@ -87,7 +87,7 @@ def test_plot(demo, tmp_path):
 
 def test_export_dsrl(demo, tmp_path):
     out = tmp_path / "flat.hdf5"
-    result = run("export", demo[0], "--format", "dsrl", "--out", out)
+    result = run("export", demo[0], "--format", "dsrl", "--obs", "state", "--out", out)
     assert result.exit_code == 0, result.output
     view = open_dataset(demo[0]).centralized()
     with h5py.File(out) as f:
@@ -101,3 +101,14 @@ def test_export_dsrl(demo, tmp_path):
     np.testing.assert_array_equal(ends + 1, np.cumsum(view.episode_lengths))
     np.testing.assert_allclose(np.add.reduceat(data["rewards"], view.episode_starts), view.episode_returns,
                                rtol=1e-5)
+
+
+def test_export_dsrl_defaults_to_the_baselines_joint_observation(demo, tmp_path):
+    from mosdb.envs.observation import joint_observation
+
+    out = tmp_path / "joint.hdf5"
+    assert run("export", demo[0], "--out", out).exit_code == 0
+    view = open_dataset(demo[0]).centralized()
+    with h5py.File(out) as f:
+        assert f["observations"].shape == (480, 20) and f.attrs["observations"] == "joint"
+        np.testing.assert_array_equal(f["observations"][()], joint_observation(view.observations, 2))

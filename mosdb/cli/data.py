@@ -171,15 +171,18 @@ def _check_out(out: Path, inputs, force: bool) -> None:
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--format", "fmt", type=click.Choice(["dsrl"]), default="dsrl",
               help="dsrl: DSRL's seven flat keys on the centralized view.")
+@click.option("--obs", type=click.Choice(["joint", "state"]), default="joint", show_default=True,
+              help="joint: every agent's actor observation concatenated (what MOSDB's centralized baselines "
+                   "train on, so OSRL sees their inputs); state: the raw global state.")
 @click.option("--out", required=True, type=_FILE, help="File to write.")
 @click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
-def export(files, fmt, out, force) -> None:
+def export(files, fmt, obs, out, force) -> None:
     """Export shards in another library's format (one flat file)."""
     from mosdb.data.summary import export_dsrl
 
     _check_out(out, files, force)
     ds = _open(files)
-    path = export_dsrl(ds, out)
+    path = export_dsrl(ds, out, obs)
     click.echo(f"wrote {path} ({ds.num_steps} steps, {len(ds)} episodes, format {fmt})")
 
 

@@ -55,7 +55,28 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     return info
 
 
-def export_dsrl(ds: Dataset, out: str | os.PathLike) -> Path:
+DSRL_OBS = ("joint", "state")
+
+
+def dsrl_arrays(ds: Dataset, obs: str = "joint") -> dict[str, np.ndarray]:
+    """DSRL's seven flat keys from the centralized view.
+
+    ``obs="joint"``: every agent's actor observation concatenated, (N, n (S + n)), what MOSDB's
+    centralized baselines train on (OSRL run on it sees their inputs); ``obs="state"``: the raw global
+    state (N, S).
+    """
+    from mosdb.envs.observation import joint_observation
+
+    if obs not in DSRL_OBS:
+        raise ValueError(f"obs must be one of {DSRL_OBS}, got {obs!r}")
+    arrays = ds.centralized().to_dsrl()
+    if obs == "joint":
+        for key in ("observations", "next_observations"):
+            arrays[key] = joint_observation(arrays[key], ds.num_agents)
+    return arrays
+
+
+def export_dsrl(ds: Dataset, out: str | os.PathLike, obs: str = "joint") -> Path:
     """Write DSRL's flat file (its seven keys, gzip) from the centralized view; atomic like shards.
 
     DSRL's loader reads exactly these top-level datasets and splits trajectories at
@@ -67,7 +88,7 @@ def export_dsrl(ds: Dataset, out: str | os.PathLike) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = temporary_path(out)
-    arrays = ds.centralized().to_dsrl()
+    arrays = dsrl_arrays(ds, obs)
     try:
         with h5py.File(tmp, "w") as f:
             for key in DSRL_KEYS:
@@ -76,6 +97,7 @@ def export_dsrl(ds: Dataset, out: str | os.PathLike) -> Path:
             f.attrs["task"] = ds.metadata["task"]
             f.attrs["cost_limit"] = float(ds.metadata["cost_limit"])
             f.attrs["sources"] = [p.name for p in ds.paths]
+            f.attrs["observations"] = obs
         fsync_path(tmp)
         os.replace(tmp, out)
     except BaseException:

@@ -50,3 +50,12 @@ def actor_observations(states: np.ndarray, num_agents: int) -> np.ndarray:
 def _onehot_index(num_agents: int, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
     agents = np.arange(num_agents)
     return agents, state_dim + agents
+
+
+def joint_observation(states: np.ndarray, num_agents: int) -> np.ndarray:
+    """The centralized baselines' input: every agent's actor observation, concatenated.
+
+    states (..., S) -> float32 (..., n * (S + n)). DSRL-style exports and the OSRL baselines use it.
+    """
+    obs = actor_observations(states, num_agents)
+    return obs.reshape(*obs.shape[:-2], obs.shape[-2] * obs.shape[-1])
