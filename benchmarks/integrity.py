@@ -11,14 +11,14 @@
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import math
-import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from mosdb import locks
 
 
 class BenchIntegrityError(RuntimeError):
@@ -76,24 +76,12 @@ def check_cell(folder: Path, config: dict[str, Any], force: bool) -> str:
 
 @contextmanager
 def folder_lock(path: Path, what: str):
-    """Hold an exclusive, non-blocking ``flock`` on ``path``; refuses if another process holds it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle = open(path, "a+")
+    """:func:`mosdb.locks.folder_lock` for bench: a held lock is a :class:`BenchIntegrityError`."""
     try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        handle.close()
-        raise BenchIntegrityError(f"{what} is in use by another mosdb bench ({path} is locked); "
-                                  "wait for it, or use another --out") from None
-    try:
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()}\n")
-        handle.flush()
-        yield
-    finally:
-        fcntl.flock(handle, fcntl.LOCK_UN)
-        handle.close()
+        with locks.folder_lock(path, what, "wait for it, or use another --out"):
+            yield
+    except locks.FolderInUseError as exc:
+        raise BenchIntegrityError(str(exc).replace("another process", "another mosdb bench")) from None
 
 
 def dataset_digest(shards: list[Path]) -> list[str]:

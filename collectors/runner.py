@@ -28,6 +28,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -45,9 +46,12 @@ from mosdb.data import CollectorInfo, ShardWriter
 from mosdb.envs import get_task
 from mosdb.envs.registry import TaskSpec
 from mosdb.envs.vector import VectorVelocityEnv
+from mosdb.locks import folder_lock
 from mosdb.seeding import derive_seed, set_seed
 
 ALGORITHMS = {"mappo-lag": (MappoLag, MappoLagConfig), "macpo": (Macpo, MacpoConfig)}
+_OWN_FILE = re.compile(r"(it\d{6}-\d{6}\.h5|policy_\d{6}\.pt)(\.tmp)?")
+LOCK_FILE = "run.lock"
 EVAL_SEED_OFFSET = 10_000  # SafePO's eval envs use seed + 10000
 
 
@@ -199,7 +203,7 @@ class Collector:
         if resume and ckpt_path.exists():
             ckpt = torch.load(ckpt_path, weights_only=True)
             keep = set(ckpt["shards"])
-            for path in self.shards_dir.iterdir():
+            for path in self._own_files(self.shards_dir):
                 if path.name not in keep:
                     path.unlink()  # a crash's .tmp, or a shard closed after the checkpoint was written
             self._truncate_progress(ckpt["iteration"])
@@ -207,15 +211,22 @@ class Collector:
         if resume:
             # Crashed before its first checkpoint: nothing reusable, start over in place.
             for sub in (self.shards_dir, self.snap_dir):
-                for path in sub.glob("*") if sub.exists() else ():
+                for path in self._own_files(sub):
                     path.unlink()
             (self.dir / "progress.csv").unlink(missing_ok=True)
-        elif self.dir.exists() and any(self.dir.iterdir()):
+        elif self.dir.exists() and any(p.name != LOCK_FILE for p in self.dir.iterdir()):
             raise FileExistsError(f"{self.dir} is not empty; pass resume=True (--resume) to continue it")
         self.shards_dir.mkdir(parents=True, exist_ok=True)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         save_config(self.dir / "config.json", self.run, self.algo_config)
         return None
+
+    @staticmethod
+    def _own_files(folder: Path) -> list[Path]:
+        """The files this runner writes in ``folder`` (shards, snapshots, their .tmp); others are left alone."""
+        if not folder.exists():
+            return []
+        return [p for p in folder.iterdir() if p.is_file() and _OWN_FILE.fullmatch(p.name)]
 
     def _truncate_progress(self, iteration: int) -> None:
         path = self.dir / "progress.csv"
@@ -427,4 +438,6 @@ def collect(run: RunConfig, algo_config=None, run_dir: str | os.PathLike | None 
         run, algo_config = extended, saved_config
     if algo_config is None:
         algo_config = ALGORITHMS[run.algo][1]()
-    return Collector(run, algo_config, run_dir).run_loop(resume=resume, progress=progress, on_iteration=on_iteration)
+    with folder_lock(run_dir / LOCK_FILE, f"collection run {run_dir}", "wait for it to finish"):
+        return Collector(run, algo_config, run_dir).run_loop(resume=resume, progress=progress,
+                                                             on_iteration=on_iteration)

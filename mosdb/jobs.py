@@ -24,6 +24,26 @@ def _ray():
     return ray
 
 
+def die_with_parent() -> None:
+    """Pool-worker initializer: on Linux, ask the kernel to SIGTERM this worker when its parent dies.
+
+    Without it, a ``kill -9`` of ``mosdb collect --workers 2`` left both workers writing and then
+    asleep as orphans. Elsewhere this is a no-op (the pool's own shutdown still applies).
+    """
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:
+        return
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+
+
 def run_jobs(function: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 1, backend: str = "local",
              ray_address: str | None = None) -> list[Any]:
     """``[function(job) for job in jobs]``, run serially, in ``workers`` processes, or on Ray.
@@ -43,7 +63,8 @@ def run_jobs(function: Callable[[Any], Any], jobs: Sequence[Any], workers: int =
         return [function(job) for job in jobs]
     results: list[Any] = [None] * len(jobs)
     # spawn, not fork: a forked child would inherit torch's thread pool and the parent's MuJoCo state.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=die_with_parent) as pool:
         futures = {pool.submit(function, job): k for k, job in enumerate(jobs)}
         for future in as_completed(futures):
             results[futures[future]] = future.result()

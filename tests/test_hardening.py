@@ -65,3 +65,87 @@ def test_filter_refuses_a_steering_return_attribute(shard, tmp_path):
 def test_the_same_shard_twice_is_read_once(shard, tmp_path):
     result = filter_shards([shard, shard], tmp_path / "curated.h5")
     assert result.report.num_input == 6 and result.report.num_duplicates == 6
+
+
+def test_resume_leaves_files_it_did_not_write(tmp_path):
+    from collectors.runner import RunConfig, collect
+
+    run = RunConfig("2x1Swimmer", "mappo-lag", num_envs=1, rollout_length=10, snapshot_every=1, eval_episodes=0,
+                    episode_len=10, total_steps=20)
+    folder = collect(run, None, tmp_path / "run", progress=False)
+    mine = folder / "shards" / "my_notes.txt"
+    mine.write_text("keep")
+    stray = folder / "shards" / "it000009-000009.h5.tmp"
+    stray.write_bytes(b"partial")
+    collect(run, None, folder, resume=True, progress=False)
+    assert mine.read_text() == "keep" and not stray.exists()
+
+
+def test_a_live_collection_run_is_locked(tmp_path):
+    import subprocess
+    import sys
+
+    from collectors.runner import LOCK_FILE, RunConfig, collect
+    from mosdb.locks import FolderInUseError
+
+    folder = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import time; from pathlib import Path; from mosdb.locks import folder_lock\n"
+        f"with folder_lock(Path({str(folder / LOCK_FILE)!r}), 'x'):\n"
+        "    print('locked', flush=True); time.sleep(60)")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        run = RunConfig("2x1Swimmer", "mappo-lag", num_envs=1, rollout_length=10, eval_episodes=0, episode_len=10,
+                        total_steps=10)
+        with pytest.raises(FolderInUseError, match="in use by another process"):
+            collect(run, None, folder, resume=True, progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_pool_workers_die_with_their_parent(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import time\n"
+        "from mosdb.jobs import run_jobs\n"
+        "def child(k):\n"
+        "    import os; open(f'{k}.pid', 'w').write(str(os.getpid())); time.sleep(120)\n"
+        "if __name__ == '__main__':\n"
+        "    run_jobs(child, [0, 1], workers=2)\n")
+    (tmp_path / "main.py").write_text(script)
+    parent = subprocess.Popen([sys.executable, "main.py"], cwd=tmp_path)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not all((tmp_path / f"{k}.pid").exists() for k in (0, 1)):
+        time.sleep(0.2)
+    pids = [int((tmp_path / f"{k}.pid").read_text()) for k in (0, 1)]
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 20
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and "zombie" not in
+                 open(f"/proc/{p}/status").read().lower()]
+        time.sleep(0.2)
+    assert not alive
+
+
+def test_a_failing_close_leaves_no_temporary_file(tmp_path, monkeypatch):
+    from mosdb.data import CollectorInfo, ShardWriter
+    from mosdb.envs import get_task
+
+    writer = ShardWriter(tmp_path / "x.h5", get_task("2x1Swimmer"), CollectorInfo("mappo-lag", 25.0, 0))
+    writer.open()
+
+    def full_disk(path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("mosdb.data.writer.fsync_path", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        writer.close()
+    assert not (tmp_path / "x.h5").exists() and not (tmp_path / "x.h5.tmp").exists()

@@ -124,9 +124,20 @@ class ShardWriter:
         self._write_root_attrs()
 
     def close(self) -> Path:
-        """Finish the file: set the counts, flush, fsync, rename; returns the final path."""
+        """Finish the file: set the counts, flush, fsync, rename; returns the final path.
+
+        If finishing fails (a full disk, say), the partial file is removed and the error re-raised:
+        nothing is left under the temporary name, and nothing under the final one.
+        """
         if self.closed:
             return self.path
+        try:
+            return self._finish()
+        except BaseException:
+            self.abort()
+            raise
+
+    def _finish(self) -> Path:
         self.open()  # a shard with no episodes is still a valid (empty) shard
         f = self._file
         f.attrs["num_episodes"] = self.num_episodes
@@ -152,12 +163,16 @@ class ShardWriter:
         return self.path
 
     def abort(self) -> None:
-        """Drop the partial file (used when the ``with`` block raises)."""
-        if self._file is not None:
-            self._file.close()
+        """Drop the partial file (used when the ``with`` block raises, or finishing fails)."""
+        try:
+            if self._file is not None:
+                self._file.close()
+        except Exception:  # noqa: S110  (the file is being thrown away; its close error is not the story)
+            pass
+        finally:
             self._file = None
-        self.tmp_path.unlink(missing_ok=True)
-        self.closed = True
+            self.tmp_path.unlink(missing_ok=True)
+            self.closed = True
 
     # -- content ---------------------------------------------------------------------------------
     def _write_root_attrs(self) -> None:
