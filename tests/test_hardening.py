@@ -149,3 +149,11 @@ def test_a_failing_close_leaves_no_temporary_file(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="No space"):
         writer.close()
     assert not (tmp_path / "x.h5").exists() and not (tmp_path / "x.h5.tmp").exists()
+
+
+def test_bench_help_lists_the_algorithms():
+    from benchmarks.algorithms import known_names
+
+    text = CliRunner().invoke(cli, ["bench", "--help"], terminal_width=400).output
+    flat = " ".join(text.split())
+    assert all(name in flat for name in known_names())

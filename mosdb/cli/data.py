@@ -27,7 +27,7 @@ def _open(paths):
 def _fmt(stats: dict) -> str:
     if stats["mean"] is None:
         return "-"
-    return f"mean {stats['mean']:.3g} ± {stats['std']:.3g}  [min {stats['min']:.3g}, max {stats['max']:.3g}]"
+    return f"mean {stats['mean']:.6g} ± {stats['std']:.4g}  [min {stats['min']:.6g}, max {stats['max']:.6g}]"
 
 
 @click.command("filter")

@@ -7,6 +7,8 @@ array path the vector env uses, with the same physics and bookkeeping.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import warnings
 
@@ -72,8 +74,9 @@ def normalize_free_quaternions(model: mujoco.MjModel, data: mujoco.MjData) -> bo
 
 
 def _build_mamujoco(spec: TaskSpec, physics: str = "mujoco-2.3"):
-    # Imported lazily: gymnasium_robotics import is slow and prints a notice about Adroit envs.
-    with warnings.catch_warnings():
+    # Imported lazily: gymnasium_robotics import is slow, and on import it prints a notice about its
+    # Adroit envs (which MOSDB does not use) to stderr: every command that built an env showed it.
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
         warnings.simplefilter("ignore")
         from gymnasium_robotics.envs.multiagent_mujoco.mujoco_multi import MultiAgentMujocoEnv
 
