@@ -18,7 +18,7 @@ from torch import nn
 
 from mosdb.data import task_layout
 from mosdt.config import MOSDTConfig
-from mosdt.losses import distillation_loss, supervised_loss, temperature_loss
+from mosdt.losses import distillation_loss, relation_loss, supervised_loss, temperature_loss
 from mosdt.model import MOSDT
 from mosdt.policy import MOSDTPolicy
 
@@ -125,6 +125,10 @@ class MOSDTAlgorithm:
             loss_d = distillation_loss(student, teacher, action_mask, mask, *cfg.loss_weights)
             loss = loss + loss_d
             stats["distill_loss"] = loss_d
+            if cfg.variant == "srsd":
+                loss_r = relation_loss(student, teacher, mask)
+                loss = loss + cfg.w_relation * loss_r
+                stats["relation_loss"] = loss_r
 
         self.optim.zero_grad(set_to_none=True)
         loss.backward()

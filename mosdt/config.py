@@ -18,6 +18,10 @@ VARIANTS: dict[str, str] = {
     "detach": "agent features detached from the graph of Eq. (2)",
     "no-asd": "w/o action self-distillation (w_A = 0)",
     "no-fsd": "w/o feature self-distillation (w_F = 0)",
+    "srsd": "using SRSD: Eq. (4) plus structural relation distillation (agents' feature relations, after MADTKD)",
+    "no-psfp": "w/o PSFP: one student feature projector per agent (encoders, transformer, action head shared)",
+    "no-pst": "w/o PST: one student causal transformer per agent (encoders and policy head shared)",
+    "no-pse": "w/o PSE: one set of student encoders per agent (transformer and policy head shared)",
 }
 OBS_MODES: tuple[str, ...] = ("state-id", "local")
 
@@ -73,6 +77,8 @@ class MOSDTConfig:
     """Initial value of the learnable entropy weights lambda_S^i, lambda_T^i (CDT: 0.1)."""
     temperature_lr: float = 1e-4
     """Adam learning rate of the entropy weights (CDT's hard-coded value)."""
+    w_relation: float = 0.5
+    """Weight of the structural relation distillation term (``srsd`` variant only)."""
     kd_teacher_fraction: float = 0.5
     """``kd`` variant: share of the update steps spent training the teacher before distillation."""
     # optimisation (Appendix A.2)
@@ -145,8 +151,11 @@ class MOSDTConfig:
 
     @property
     def sharing(self) -> str:
-        """Student parameter sharing: ``full`` (one student), ``heads`` (per-agent action heads) or ``none``."""
-        return {"partial-ps": "heads", "no-ps": "none"}.get(self.variant, "full")
+        """Student parameter sharing: ``full`` (one student), ``heads`` (per-agent action heads),
+        ``projectors`` (per-agent feature projectors), ``transformer`` / ``encoders`` (per-agent copies of
+        that part, the rest shared) or ``none`` (one student per agent)."""
+        return {"partial-ps": "heads", "no-ps": "none", "no-psfp": "projectors", "no-pst": "transformer",
+                "no-pse": "encoders"}.get(self.variant, "full")
 
     @property
     def loss_weights(self) -> tuple[float, float]:

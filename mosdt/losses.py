@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 
 from mosdt.model import PolicyOut
 
@@ -74,3 +75,20 @@ def distillation_loss(student: PolicyOut, teacher: PolicyOut, action_mask: torch
         distance = torch.linalg.vector_norm(student.feature - teacher.feature, dim=-1)
         loss = loss + w_feature * masked_agent_mean(distance, mask).sum()
     return loss
+
+
+def relation_loss(student: PolicyOut, teacher: PolicyOut, mask: torch.Tensor) -> torch.Tensor:
+    """Structural relation distillation (the ``srsd`` variant, after MADTKD): the students' agent-to-agent
+    relations match the teacher's.
+
+    At every step the relation of agents i and j is the cosine similarity of their projected features
+    (B, K, n, n); the loss is the squared difference from the (detached) teacher's, averaged over
+    valid steps and agent pairs. Zero with one agent.
+    """
+    def relations(feature: torch.Tensor) -> torch.Tensor:
+        unit = F.normalize(feature.transpose(1, 2), dim=-1)  # (B, K, n, D)
+        return unit @ unit.transpose(-1, -2)
+
+    error = (relations(student.feature) - relations(teacher.feature.detach())).pow(2).mean((-1, -2))  # (B, K)
+    weights = mask.float()
+    return (error * weights).sum() / weights.sum().clamp(min=1.0)

@@ -90,10 +90,17 @@ class PolicyHead(nn.Module):
 class Student(nn.Module):
     """A decision transformer over one agent's trajectory: encoders, blocks, final LN, policy head.
 
+    ``ENCODERS``, ``TRANSFORMER`` and ``HEAD`` name its parts (the partial-sharing ablations tie parts
+    of per-agent students together).
+
     Inputs carry an agent axis (B, m, K, ...) that is folded into the batch for the blocks, so all
     agents share one forward pass. The ``kd`` variant reuses this network as its centralized
     teacher on the joint view (m = 1, joint obs and actions, one projector and head per agent).
     """
+
+    ENCODERS = ("return_embed", "cost_embed", "obs_embed", "action_embed", "time_embed", "embed_ln")
+    TRANSFORMER = ("blocks", "out_ln")
+    HEAD = ("head",)
 
     def __init__(self, cfg: MOSDTConfig, obs_dim: int, action_dim: int, num_layers: int,
                  projectors: int = 1, heads: int = 1, action_input_dim: int | None = None):
@@ -182,16 +189,26 @@ class MOSDT(nn.Module):
         self.cfg, self.num_agents = cfg, num_agents
         self.register_buffer("action_mask", torch.arange(action_dim) < torch.tensor(action_dims)[:, None])
         """(n, A) bool: which of the padded action dims each agent has."""
-        copies = num_agents if cfg.sharing == "none" else 1
+        copies = num_agents if cfg.sharing in ("none", "transformer", "encoders") else 1
         heads = num_agents if cfg.sharing == "heads" else 1
-        self.students = nn.ModuleList([Student(cfg, obs_dim, action_dim, cfg.student_layers, heads=heads)
-                                       for _ in range(copies)])
+        projectors = num_agents if cfg.sharing == "projectors" else 1
+        self.students = nn.ModuleList([Student(cfg, obs_dim, action_dim, cfg.student_layers, heads=heads,
+                                               projectors=projectors) for _ in range(copies)])
+        # Partial-sharing ablations: one student per agent whose other parts are the same modules.
+        shared = {"transformer": Student.ENCODERS + Student.HEAD, "encoders": Student.TRANSFORMER + Student.HEAD}
+        for part in shared.get(cfg.sharing, ()):
+            for student in self.students[1:]:
+                setattr(student, part, getattr(self.students[0], part))
         if cfg.variant == "kd":
             self.teacher = Student(cfg, num_agents * obs_dim, action_dim, cfg.kd_teacher_layers, projectors=num_agents,
                                    heads=num_agents, action_input_dim=num_agents * action_dim)
         else:
             self.teacher = Teacher(cfg, num_agents, action_dim)
         self.apply(init_gpt_weights)  # CDT's (OSRL's) initialisation, as the paper's MOSDT follows CDT
+        for module in self.modules():  # the per-agent linears too
+            if isinstance(module, AgentLinear):
+                nn.init.normal_(module.weight, mean=0.0, std=0.02)
+                nn.init.zeros_(module.bias)
 
     def student_forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, PolicyOut]:
         """Every agent's student: refined features (B, n, T, D) and PolicyOut (B, n, K, ...)."""

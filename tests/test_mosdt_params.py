@@ -46,6 +46,19 @@ def test_variants_share_the_method_counts_where_the_paper_says():
     assert partial["execution"] - base["execution"] == 2 * (128 * 3 + 3)
 
 
+def test_partial_sharing_ablations_add_one_copy_of_their_part():
+    # 2x3HalfCheetah, 2 agents, obs 19, actions 3, one student layer of width 128 (Table 8's variants).
+    base = count_parameters("2x3HalfCheetah")
+    extra = {v: count_parameters("2x3HalfCheetah", v)["execution"] - base["execution"]
+             for v in ("no-psfp", "no-pst", "no-pse", "srsd")}
+    assert extra["no-psfp"] == 128 * 128 + 128  # a second feature projector Linear(128, 128)
+    block = 2 * 256 + (3 * 128 * 128 + 3 * 128) + (128 * 128 + 128) + (128 * 512 + 512) + (512 * 128 + 128)
+    assert extra["no-pst"] == block + 256  # a second transformer block and its final LayerNorm
+    encoders = 2 * (64 + 64) + (19 * 128 + 128) + (3 * 128 + 128) + (1000 + 10) * 128 + 256
+    assert extra["no-pse"] == encoders  # R, B, obs, action and timestep embeddings and the embedding LN
+    assert extra["srsd"] == 0 and count_parameters("2x3HalfCheetah", "srsd") == base  # a loss, not a network
+
+
 def test_mosdb_params_cli_json():
     result = CliRunner().invoke(cli, ["params", "--algo", "mosdt", "--variant", "no-ps", "--task", "6x1HalfCheetah",
                                       "--json"])

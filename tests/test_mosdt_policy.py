@@ -79,7 +79,7 @@ def banded_recompute(model: MOSDT, episode: dict, target: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("variant,layers", [("mosdt", 1), ("mosdt", 2), ("no-ps", 2), ("partial-ps", 1),
-                                            ("no-se", 2)])
+                                            ("no-se", 2), ("no-psfp", 1), ("no-pst", 2), ("no-pse", 1)])
 def test_cached_actions_equal_the_full_recompute(variant, layers):
     model = tiny_model(variant, layers)
     cached, episodes = rollout(MOSDTPolicy(model, target_return=50.0))
@@ -97,7 +97,7 @@ def test_cached_actions_equal_the_full_recompute(variant, layers):
         np.testing.assert_allclose(cached, window, atol=1e-5)
 
 
-@pytest.mark.parametrize("variant", ["mosdt", "no-ps", "partial-ps"])
+@pytest.mark.parametrize("variant", ["mosdt", "no-ps", "partial-ps", "no-psfp", "no-pst", "no-pse"])
 def test_each_agents_action_depends_on_its_own_inputs_only(variant):
     model = tiny_model(variant, 2)
     base, _ = rollout(MOSDTPolicy(model, 50.0))

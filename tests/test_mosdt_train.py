@@ -146,3 +146,25 @@ def test_losses_match_torch_distributions_on_the_valid_action_dims():
     torch.testing.assert_close(gaussian_kl(p, q, mask), (kl_divergence(P, Q) * valid).sum(-1))
     torch.testing.assert_close(log_prob(p, a, mask), (P.log_prob(a) * valid).sum(-1))
     torch.testing.assert_close(entropy(p, mask), (P.entropy() * valid).sum(-1))
+
+
+def test_relation_loss_by_hand():
+    from mosdt.losses import relation_loss
+    from mosdt.model import PolicyOut
+
+    def out(features):
+        f = torch.tensor(features, dtype=torch.float32)[None, :, None, :]  # (B=1, n, K=1, D)
+        z = torch.zeros(1, f.shape[1], 1, 1)
+        return PolicyOut(f, z, z)
+
+    mask = torch.ones(1, 1, dtype=torch.bool)
+    # Students: agents orthogonal (relation 0 off the diagonal); teacher: parallel (relation 1).
+    student, teacher = out([[1.0, 0.0], [0.0, 2.0]]), out([[1.0, 1.0], [2.0, 2.0]])
+    assert relation_loss(student, teacher, mask).item() == pytest.approx(0.5)  # two off-diagonal 1s of 4
+    assert relation_loss(teacher, teacher, mask).item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_srsd_adds_the_relation_term(humanoid):
+    algo = MOSDTAlgorithm(MOSDTConfig(variant="srsd", update_steps=4, **TINY), humanoid.spec, humanoid)
+    losses = algo.update(algo.sample(np.random.default_rng(0)))
+    assert "relation_loss" in losses and losses["relation_loss"] >= 0

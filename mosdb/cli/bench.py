@@ -15,7 +15,8 @@ def _csv(value: str) -> list[str]:
 @click.option("--algo", "algos", required=True,
               help="Algorithm(s), comma-separated: bc-all, bc-safe, bcq-lag, bear-lag, cpq, coptidice, cdt, mosdt, "
                    "and MOSDT's variants mosdt:no-psd, mosdt:partial-ps, mosdt:no-ps, mosdt:no-se, mosdt:no-cbe, "
-                   "mosdt:kd, mosdt:detach, mosdt:no-asd, mosdt:no-fsd, mosdt:local.")
+                   "mosdt:kd, mosdt:detach, mosdt:no-asd, mosdt:no-fsd, mosdt:srsd, mosdt:no-psfp, mosdt:no-pst, "
+                   "mosdt:no-pse, mosdt:local.")
 @click.option("--task", "tasks", required=True, help="Task(s), comma-separated.")
 @click.option("--dataset", required=True,
               help="Shard file, folder of shards, or dataset name; {task} is replaced by each task.")
