@@ -21,15 +21,19 @@ from mosdt.config import MOSDTConfig
 from mosdt.losses import distillation_loss, relation_loss, supervised_loss, temperature_loss
 from mosdt.model import MOSDT
 from mosdt.policy import MOSDTPolicy
+from mosdt.units import AgentUnits
 
 
-def model_batch(window: dict[str, np.ndarray], cfg: MOSDTConfig, device="cpu") -> dict[str, torch.Tensor]:
+def model_batch(window: dict[str, np.ndarray], cfg: MOSDTConfig, device="cpu",
+                threshold: float | None = None) -> dict[str, torch.Tensor]:
     """Sampler windows (B, K, n, ...) -> the model's layout (B, n, K, ...), scaled, with CBE's B.
 
-    ``costs`` is the safety signal B = [C > c] of Eq. (7), or without CBE the scaled cost-to-go.
+    ``costs`` is the safety signal B = [C^i > c^i] of Eq. (7) (``threshold`` c^i, default the limit;
+    see :mod:`mosdt.units`), or without CBE the scaled cost-to-go.
     """
     ctg = window["costs_to_go"]
-    cost = (ctg > cfg.cost_limit).astype(np.float32) if cfg.binary_cost else ctg * cfg.cost_scale
+    threshold = cfg.cost_limit if threshold is None else threshold
+    cost = (ctg > threshold).astype(np.float32) if cfg.binary_cost else ctg * cfg.cost_scale
     arrays = {"returns": window["returns_to_go"] * cfg.reward_scale, "costs": cost,
               "observations": window["observations"], "actions": window["actions"]}
     out = {key: torch.as_tensor(np.ascontiguousarray(np.swapaxes(value, 1, 2)), dtype=torch.float32,
@@ -54,6 +58,8 @@ class MOSDTAlgorithm:
         self.spec, self.device = spec, torch.device(device)
         self.config = cfg = config.resolved(spec.name, spec.episode_len)
         self.max_return = 0.0
+        self.units: AgentUnits | None = None
+        """Per-agent units from the dataset (mosdt.units); None until a dataset or checkpoint sets them."""
         self.num_updates = 0
         if dataset is not None:
             self._build_sampler(dataset)
@@ -78,17 +84,20 @@ class MOSDTAlgorithm:
 
         cfg = self.config
         self.data_view = view = dataset.per_agent(cfg.obs_mode)
-        R = view.episode_returns
+        R = view.episode_returns  # team returns: the relabelling works on the team's plane (mosdt.units)
         self.max_return = float(R.max())
+        self.units = AgentUnits.of(view)
         max_reward, max_rew_decrease = return_bounds(self.max_return, cfg.max_reward, cfg.max_rew_decrease)
         self.config = cfg = replace(cfg, max_reward=max_reward, max_rew_decrease=max_rew_decrease)
-        self.copies = relabelled_copies(view.episode_cost_returns, R, cfg, np.random.default_rng([cfg.seed, 1]))
+        copies = relabelled_copies(view.episode_cost_returns, R, cfg, np.random.default_rng([cfg.seed, 1]))
+        share = np.float32(self.units.share)  # team shifts split equally among the agents
+        self.copies = replace(copies, d_return=copies.d_return * share, d_cost=copies.d_cost * share)
         self.sampler = SequenceSampler(view, cfg.seq_len, cfg.batch_size)
 
     def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         """B relabelled windows in the model's layout (see :func:`model_batch`)."""
         window = self.copies.sample_windows(self.sampler, rng)
-        return model_batch(window, self.config, self.device)
+        return model_batch(window, self.config, self.device, self.units.threshold(self.config.cost_limit))
 
     # --- one step of Eq. (5) ---
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -160,16 +169,25 @@ class MOSDTAlgorithm:
         ``agents``: serve only these agents (one controller per agent)."""
         target = self.max_return if target_return is None else target_return
         layout = task_layout(self.spec.name)
-        return MOSDTPolicy(self.model, target, use_cache=use_cache, agents=agents, device=self.device,
-                           action_low=float(layout.action_low.min()), action_high=float(layout.action_high.max()))
+        units = self.units or AgentUnits("shared", target, (target,) * self.spec.num_agents)
+        targets = units.targets(target)
+        if agents is not None:
+            targets = targets[list(agents)]
+        return MOSDTPolicy(self.model, targets, use_cache=use_cache, agents=agents, device=self.device,
+                           action_low=float(layout.action_low.min()), action_high=float(layout.action_high.max()),
+                           cost_threshold=units.threshold(self.config.cost_limit))
 
     def extra_state(self) -> dict:
-        return {"log_temperature": self.log_temperature.detach().clone(), "max_return": self.max_return}
+        out = {"log_temperature": self.log_temperature.detach().clone(), "max_return": self.max_return}
+        if self.units is not None:
+            out["units"] = self.units.to_dict()
+        return out
 
     def load_extra_state(self, state: dict) -> None:
         with torch.no_grad():
             self.log_temperature.copy_(state["log_temperature"])
         self.max_return = float(state["max_return"])
+        self.units = AgentUnits.from_dict(state["units"]) if "units" in state else None
 
 
 def train(config: MOSDTConfig, dataset_path, out_dir, **loop_options):

@@ -108,11 +108,12 @@ class MOSDTConfig:
     deg: int = 1
     """Degree of the relabelling's Pareto-frontier polynomial (OSRL's velocity tasks: 1)."""
     max_reward: float = 0.0
-    """Upper bound of relabelled returns; 0: 1.2 x the dataset's largest return (as the CDT baseline)."""
+    """Upper bound of relabelled returns; 0: max + 0.2 |max| of the dataset's returns
+    (``mosdb.offline.augment.return_bounds``, shared with the CDT baseline)."""
     min_reward: float = 1.0
     """Relabelled returns lie at least this far above the frontier."""
     max_rew_decrease: float = 0.0
-    """Re-draw radius in return; 0: max_reward / 6 (as the CDT baseline)."""
+    """Re-draw radius in return; 0: |max_reward| / 6 (``return_bounds``, as the CDT baseline)."""
     beta: float = 1.0
     """Re-draw weights are 1 / (distance + beta)."""
     cost_sample: bool = True

@@ -52,17 +52,19 @@ class MOSDTPolicy:
     ``observe(rewards (N, m), costs (N, m), done (N,))`` (``mosdb.offline.Policy``), m = len(agents).
 
     ``target_return``: the initial return-to-go R^i (unscaled; Appendix A.2 runs the dataset's
-    maximum return and half of it). The safety signal is B = 0 throughout; without CBE the
-    cost-to-go starts at the cost limit and falls by each step's cost, as in CDT.
+    maximum return and half of it): one number for every agent, or one per served agent (see
+    :mod:`mosdt.units`). The safety signal is B = 0 throughout; without CBE the cost-to-go starts at
+    ``cost_threshold`` (c^i, default the limit) and falls by each step's cost, as in CDT.
     """
 
-    def __init__(self, model: MOSDT, target_return: float, use_cache: bool = True,
+    def __init__(self, model: MOSDT, target_return: float | Sequence[float], use_cache: bool = True,
                  agents: Sequence[int] | None = None, action_low: float = -1.0, action_high: float = 1.0,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", cost_threshold: float | None = None):
         self.model = model.eval()
         self.cfg = cfg = model.cfg
         self.view = "per-agent" if cfg.obs_mode == "state-id" else "local"
-        self.target_return = float(target_return)
+        self.target_return = torch.as_tensor(np.asarray(target_return, dtype=np.float32), device=device)
+        self.cost_threshold = cfg.cost_limit if cost_threshold is None else float(cost_threshold)
         self.use_cache = use_cache
         self.bounds = (action_low, action_high)
         self.device = torch.device(device)
@@ -93,7 +95,7 @@ class MOSDTPolicy:
                         "observations": zeros(num_envs, m, K, obs_dim), "actions": zeros(num_envs, m, K, A)}
 
     def _cost_start(self) -> float:
-        return 0.0 if self.cfg.binary_cost else self.cfg.cost_limit * self.cfg.cost_scale
+        return 0.0 if self.cfg.binary_cost else self.cost_threshold * self.cfg.cost_scale
 
     def observe(self, rewards: np.ndarray, costs: np.ndarray, done: np.ndarray) -> None:
         """Step the return-to-go (and, without CBE, the cost-to-go); restart finished episodes."""

@@ -112,3 +112,44 @@ def test_coptidice_threshold_option():
     assert per_step.qc_thres == pytest.approx(0.025)
     with pytest.raises(ValueError, match="cost_threshold"):
         COptiDICEConfig(cost_threshold="episode")
+
+
+@pytest.fixture(scope="module")
+def goal_dataset(tmp_path_factory):
+    from mosdb.data import build_demo_shard
+
+    path = build_demo_shard(tmp_path_factory.mktemp("goal") / "g.h5", task="Multi-Point1", episodes=6, seed=0,
+                            max_steps=40)
+    return open_dataset(path)
+
+
+def test_mosdt_per_agent_units_on_a_goal_task(goal_dataset):
+    from mosdb.offline.augment import relabelled_copies
+    from mosdt.algorithm import model_batch
+    from mosdt.units import AgentUnits
+
+    ds = goal_dataset
+    assert ds.team_rule == "sum"
+    algo = MOSDTAlgorithm(MOSDTConfig(update_steps=2, **TINY), ds.spec, ds)
+    units = algo.units
+    agent_best = ds.agent_returns().max(axis=0)
+    assert units.rule == "sum" and units.threshold(25.0) == 12.5
+    np.testing.assert_allclose(units.targets(units.team_best), agent_best)
+    np.testing.assert_allclose(units.targets(units.team_best / 2), agent_best / 2)
+    # Relabelling: the team's shifts, split equally between the two agents.
+    team = relabelled_copies(ds.episode_cost_returns(), ds.episode_returns(), algo.config,
+                             np.random.default_rng([algo.config.seed, 1]))
+    np.testing.assert_allclose(algo.copies.d_return, team.d_return / 2, rtol=1e-6)
+    np.testing.assert_allclose(algo.copies.d_cost, team.d_cost / 2, rtol=1e-6)
+    # B compares agent i's own cost-to-go with its share of the limit.
+    window = algo.copies.sample_windows(algo.sampler, np.random.default_rng(0))
+    batch = model_batch(window, algo.config, threshold=12.5)
+    expected = (np.swapaxes(window["costs_to_go"], 1, 2) > 12.5).astype(np.float32)
+    np.testing.assert_array_equal(batch["costs"].numpy(), expected)
+    # Evaluation hands each agent its own best return; velocity tasks keep the team's.
+    policy = algo.policy()
+    np.testing.assert_allclose(policy.target_return.numpy(), agent_best.astype(np.float32), rtol=1e-6)
+    shared = AgentUnits("shared", 100.0, (100.0, 100.0))
+    assert shared.threshold(25.0) == 25.0 and shared.targets(50.0).tolist() == [50.0, 50.0]
+    with pytest.raises(ValueError, match="team_signal"):
+        AgentUnits("max", 1.0, (1.0,))
