@@ -1,7 +1,7 @@
 """Dataset recipes: what runs, filter and budget make a named dataset (kept as data in ``recipes/``).
 
 A preset file (``recipes/<preset>.json``) holds run templates and, per task, the template it uses
-with per-run overrides. A run is one collection (:class:`collectors.runner.RunConfig`); a run with
+with per-run overrides (``runs``) and runs of its own (``extra_runs``). A run is one collection (:class:`collectors.runner.RunConfig`); a run with
 ``fork`` starts from the final checkpoint of the run it names. The dataset a recipe builds is named
 ``mosdb/<task>/<collector>-<cost limit>-<preset>-v<version>`` (``collector``: the single algorithm
 of its runs, else ``mixed``).
@@ -159,7 +159,9 @@ def _task_runs(data: dict[str, Any], task: str) -> list[dict[str, Any]]:
     unknown = sorted(set(overrides) - ids)
     if unknown:
         raise RecipeError(f"{task}: overrides for unknown runs {unknown}; runs are {sorted(ids)}")
-    return [{**template.get("run_defaults", {}), **run, **overrides.get(run["id"], {})} for run in template["runs"]]
+    defaults = template.get("run_defaults", {})
+    runs = [{**defaults, **run, **overrides.get(run["id"], {})} for run in template["runs"]]
+    return runs + [{**defaults, **run} for run in entry.get("extra_runs", [])]
 
 
 def _run_spec(task: str, raw: dict[str, Any], seed: int) -> RunSpec:
