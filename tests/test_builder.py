@@ -212,3 +212,18 @@ def test_datasets_table_from_cards(tmp_path):
     assert "yes / yes / yes / yes" in rows[0] and "**no** / yes / yes / yes" in rows[1]
     assert rates([_card("2x1Swimmer")]) == {"2x1Swimmer": 10.0}
     assert json.loads((tmp_path / "rates.json").read_text())["steps_per_cpu_s"]["2x3HalfCheetah"] == 10.0
+
+
+def test_committed_datasets_table_regenerates_from_the_cards():
+    """The lite table in benchmarks/results/datasets/README.md and README.md is the cards' table, exactly."""
+    from pathlib import Path
+
+    from mosdb.builder.table import END, START, load_cards, table
+
+    root = Path(__file__).resolve().parents[1]
+    cards = load_cards(root / "benchmarks" / "results" / "datasets")
+    assert {c["task"] for c in cards} == set(LIVE_TASKS)
+    body = table(cards)
+    for path in (root / "benchmarks" / "results" / "datasets" / "README.md", root / "README.md"):
+        text = path.read_text()
+        assert text.split(START, 1)[1].split(END, 1)[0] == "\n" + body, path

@@ -14,6 +14,7 @@ VALID = [
     "mosdb/9l8Humanoid/mixed-2.5-v12",
     "mosdb/PointMultiGoal1/mappo-lag-100-filtered-v1",
     "mosdb/6x1HalfCheetah/a2-b3-c-123456.12345-v0",
+    "mosdb/Multi-Point1/mappo-lag-25-lite-v0",  # the goal tasks' hyphenated names
 ]
 
 INVALID = [
@@ -26,7 +27,8 @@ INVALID = [
     "mosdb/2x4Ant/mappo-lag-25.0-v0",  # cost limit not canonical
     "mosdb/2x4Ant/mappo-lag-25.50-v0",  # trailing zero
     "mosdb/2x4Ant/Mappo-25-v0",  # collector upper case
-    "mosdb/2x4-Ant/mappo-25-v0",  # dash in task
+    "mosdb/2x4Ant-/mappo-25-v0",  # task ending in a dash
+    "mosdb/Multi--Point1/mappo-25-v0",  # empty word in the task
     "mosdb/2x4Ant/mappo-25-v1-v0",  # variant spelled like a version
     "mosdb/2x4Ant/mappo-25-two-words-v0",  # variant of two words
     "mosdb/2x4Ant/25-v0",  # collector missing
@@ -64,7 +66,8 @@ def test_invalid_names_are_refused_with_the_grammar(text: str) -> None:
 @pytest.mark.parametrize(
     "fields",
     [
-        {"task": "2x4-Ant"},
+        {"task": "2x4Ant-"},
+        {"task": "Multi/Point1"},
         {"collector": "MAPPO"},
         {"cost_limit": -1.0},
         {"cost_limit": float("nan")},
