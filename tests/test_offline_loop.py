@@ -128,6 +128,18 @@ def test_resume_refuses_a_different_config(shard, tmp_path):
         train(Regression, RegressionConfig(lr=0.5), shard, TASK, tmp_path, resume=True)
 
 
+def test_resume_accepts_a_knob_added_later_at_its_default(shard, tmp_path):
+    import json
+
+    train(Regression, RegressionConfig(), shard, TASK, tmp_path, steps=4, checkpoint_every=2)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    del saved["lr"]  # as if the run was made before the field existed
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    train(Regression, RegressionConfig(), shard, TASK, tmp_path, steps=6, checkpoint_every=2, resume=True)
+    with pytest.raises(ValueError, match=r"config differs .*\['lr'\]"):  # not at its default: refused
+        train(Regression, RegressionConfig(lr=0.5), shard, TASK, tmp_path, steps=8, resume=True)
+
+
 def test_nan_loss_stops_with_the_checkpoint_kept(shard, tmp_path):
     with pytest.raises(NaNLossError, match="non-finite loss at step 13") as info:
         train(Regression, RegressionConfig(nan_at=13), shard, TASK, tmp_path, checkpoint_every=5)

@@ -199,6 +199,9 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
     if resume and latest_checkpoint(out) is not None:
         previous = json.loads((out / "config.json").read_text())
         current = json.loads(json.dumps(resolved))  # tuples become lists, as in the file
+        # A field the saved run predates (a knob added later) matches when it holds its default.
+        defaults = json.loads(json.dumps(dataclasses.asdict(type(config)())))
+        previous = {**{k: defaults[k] for k in set(current) - set(previous) if k in defaults}, **previous}
         if previous != current:
             diff = sorted(k for k in set(previous) | set(current) if previous.get(k) != current.get(k))
             raise ValueError(f"cannot resume {out}: the config differs from its config.json in {diff}")
