@@ -187,7 +187,8 @@ class MOSDTAlgorithm:
         with torch.no_grad():
             self.log_temperature.copy_(state["log_temperature"])
         self.max_return = float(state["max_return"])
-        self.units = AgentUnits.from_dict(state["units"]) if "units" in state else None
+        if "units" in state:  # checkpoints from before mosdt.units keep the dataset's (or none)
+            self.units = AgentUnits.from_dict(state["units"])
 
 
 def train(config: MOSDTConfig, dataset_path, out_dir, **loop_options):

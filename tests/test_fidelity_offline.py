@@ -153,3 +153,13 @@ def test_mosdt_per_agent_units_on_a_goal_task(goal_dataset):
     assert shared.threshold(25.0) == 25.0 and shared.targets(50.0).tolist() == [50.0, 50.0]
     with pytest.raises(ValueError, match="team_signal"):
         AgentUnits("max", 1.0, (1.0,))
+
+
+def test_a_checkpoint_from_before_units_keeps_the_datasets_units(goal_dataset):
+    algo = MOSDTAlgorithm(MOSDTConfig(update_steps=2, **TINY), goal_dataset.spec, goal_dataset)
+    state = algo.extra_state()
+    del state["units"]  # as saved before mosdt.units existed
+    units = algo.units
+    algo.load_extra_state(state)
+    assert algo.units == units
+    algo.update(algo.sample(np.random.default_rng(0)))
