@@ -10,8 +10,9 @@ estimated as OSRL does: nu(s) * is_init / (share of initial states), over the un
 
 Quirks kept: qc_thres is the per-step cost target of the Q methods (OSRL issue #28 questions it):
 kappa (1 - gamma^T) / ((1 - gamma) T) = 2.5 at kappa 25, T 1000, above any per-step cost, so the
-constraint never binds. ``cost_threshold="per-step"`` uses kappa / T (0.025) instead. Measured on the
-raw 9l8Humanoid lite warm-up shards (9,360 episodes, mean cost 15.4; 500 updates, seed 0, 2026-12-14):
+constraint never binds. ``cost_threshold="per-step"`` uses kappa / T (0.025) instead. Measured with
+``python -m benchmarks.fidelity.coptidice_threshold`` on the raw 9l8Humanoid lite warm-up shards
+(9,360 episodes, mean cost 15.4; 500 updates, seed 0, 2026-12-14):
 OSRL's threshold, lambda fell on 499 of 499 steps (1.31 -> 1.28) while the weighted cost stayed at
 0.06 on average (at most 0.10); per-step, lambda rose on every step (1.31 -> 1.35), the same weighted
 cost now being above its threshold. OSRL's stays the default, for comparability with the paper. Also kept:

@@ -121,20 +121,14 @@ def test_rerun_with_another_config_is_refused_then_forced(swimmer_shard, tmp_pat
     assert len(history) == 3 and history[-1]["eval_episodes"] == 2
 
 
-def test_a_second_bench_on_a_live_folder_is_refused(swimmer_shard, tmp_path):
+def test_a_second_bench_on_a_live_folder_is_refused(swimmer_shard, tmp_path, lock_holder):
     from benchmarks.integrity import BenchIntegrityError, folder_lock
 
-    holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from pathlib import Path; from benchmarks.integrity import folder_lock\n"
-        f"with folder_lock(Path({str(tmp_path / 'bench.lock')!r}), 'x'):\n"
-        "    print('locked', flush=True); time.sleep(60)")], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
-        with pytest.raises(BenchIntegrityError, match="in use by another mosdb bench"):
-            run_bench(_config(swimmer_shard, tmp_path))
-    finally:
-        holder.kill()
-        holder.wait()
+    holder = lock_holder(tmp_path / "bench.lock")
+    with pytest.raises(BenchIntegrityError, match="in use by another mosdb bench"):
+        run_bench(_config(swimmer_shard, tmp_path))
+    holder.kill()
+    holder.wait()
     with folder_lock(tmp_path / "bench.lock", "x"):  # released when its holder died
         pass
 

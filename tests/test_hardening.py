@@ -81,27 +81,16 @@ def test_resume_leaves_files_it_did_not_write(tmp_path):
     assert mine.read_text() == "keep" and not stray.exists()
 
 
-def test_a_live_collection_run_is_locked(tmp_path):
-    import subprocess
-    import sys
-
+def test_a_live_collection_run_is_locked(tmp_path, lock_holder):
     from collectors.runner import LOCK_FILE, RunConfig, collect
     from mosdb.locks import FolderInUseError
 
     folder = tmp_path / "run"
-    holder = subprocess.Popen([sys.executable, "-c", (
-        "import time; from pathlib import Path; from mosdb.locks import folder_lock\n"
-        f"with folder_lock(Path({str(folder / LOCK_FILE)!r}), 'x'):\n"
-        "    print('locked', flush=True); time.sleep(60)")], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
-        run = RunConfig("2x1Swimmer", "mappo-lag", num_envs=1, rollout_length=10, eval_episodes=0, episode_len=10,
-                        total_steps=10)
-        with pytest.raises(FolderInUseError, match="in use by another process"):
-            collect(run, None, folder, resume=True, progress=False)
-    finally:
-        holder.kill()
-        holder.wait()
+    lock_holder(folder / LOCK_FILE)
+    run = RunConfig("2x1Swimmer", "mappo-lag", num_envs=1, rollout_length=10, eval_episodes=0, episode_len=10,
+                    total_steps=10)
+    with pytest.raises(FolderInUseError, match="in use by another process"):
+        collect(run, None, folder, resume=True, progress=False)
 
 
 def test_pool_workers_die_with_their_parent(tmp_path):

@@ -119,7 +119,7 @@ def curate(recipe: Recipe, command: str, echo=print) -> dict[str, Any]:
     curated = open_dataset([shard])
     limit = recipe.name.cost_limit
     references = evaluate_references(recipe.task, REFERENCE_EPISODES, REFERENCE_SEED)
-    raw_quality = quality(raw, limit)
+    raw_quality = quality(raw, limit, duplicates=result.report.num_duplicates)
     curated_quality = quality(curated, limit, references)
     raw_runs = _episode_runs(raw, labels)
     curated_runs = [raw_runs[k] for k in _raw_indices(raw, curated)]

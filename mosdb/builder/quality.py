@@ -18,11 +18,13 @@ TARGETS = {
 }
 
 
-def quality(dataset, cost_limit: float, references: dict[str, dict[str, float]] | None = None) -> dict[str, Any]:
+def quality(dataset, cost_limit: float, references: dict[str, dict[str, float]] | None = None,
+            duplicates: int | None = None) -> dict[str, Any]:
     """The quality record of ``dataset`` (a :class:`mosdb.data.Dataset`) at ``cost_limit``.
 
     ``references``: reference-policy summaries (:func:`mosdb.offline.reference.evaluate_references`),
-    copied into the record when given.
+    copied into the record when given. ``duplicates``: the count when already known (the filter
+    hashes every input episode; hashing them again would read the raw data a third time).
     """
     if not np.isfinite(cost_limit) or cost_limit <= 0:
         raise ValueError(f"cost_limit must be a positive number, got {cost_limit}")
@@ -34,7 +36,7 @@ def quality(dataset, cost_limit: float, references: dict[str, dict[str, float]] 
     best_safe = float(returns[safe].max()) if safe.any() else None
     record = {
         "episodes": n, "steps": int(dataset.num_steps), "cost_limit": float(cost_limit),
-        "duplicates": int(dataset.duplicate_mask().sum()),
+        "duplicates": int(dataset.duplicate_mask().sum()) if duplicates is None else int(duplicates),
         "frac_safe": float(safe.mean()) if n else None,
         "frac_above_limit": float((~safe).mean()) if n else None,
         "frac_above_2x_limit": float((costs > 2 * cost_limit).mean()) if n else None,

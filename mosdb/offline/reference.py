@@ -20,10 +20,9 @@ class ZeroPolicy:
 
     def __init__(self, spec: TaskSpec):
         self.action_size = int(sum(spec.action_dims))
-        self.num_envs = 0
 
     def reset(self, num_envs: int) -> None:
-        self.num_envs = num_envs
+        pass
 
     def act(self, observations: np.ndarray) -> np.ndarray:
         return np.zeros((observations.shape[0], self.action_size), dtype=np.float32)
