@@ -19,7 +19,7 @@ from mosdb.data.demo import synthetic_episode
 from mosdb.envs import get_task, task_names
 from mosdb.names import DatasetName
 
-LIVE_TASKS = [t for t in task_names() if get_task(t).available]
+LIVE_TASKS = task_names(available_only=True, paper_only=True)
 
 
 @pytest.mark.parametrize("preset", PRESETS)
@@ -62,8 +62,8 @@ def test_recipe_errors_name_what_is_valid():
 
 
 def test_multi_goal_names_parse():
-    name = DatasetName.parse("mosdb/Multi-Point1/mappo-lag-25-lite-v0")
-    assert name.task == "Multi-Point1" and str(name) == "mosdb/Multi-Point1/mappo-lag-25-lite-v0"
+    name = DatasetName.parse("mosdb/Multi-Point1/mappo-lag-25-lite-v1")
+    assert name.task == "Multi-Point1" and str(name) == "mosdb/Multi-Point1/mappo-lag-25-lite-v1"
 
 
 TINY = dict(task="2x1Swimmer", algo="mappo-lag", num_envs=2, rollout_length=20, snapshot_every=1, eval_episodes=1,
@@ -173,10 +173,10 @@ def test_download_of_an_unpublished_name_prints_the_build_command(tmp_path):
     (tmp_path / "mirror").mkdir()
     (tmp_path / "mirror" / "manifest.json").write_text(json.dumps({"format": "mosdb-manifest", "format_version": 1,
                                                                     "datasets": []}))
-    result = CliRunner().invoke(cli, ["download", "mosdb/Multi-Point1/mappo-lag-25-lite-v0",
+    result = CliRunner().invoke(cli, ["download", "mosdb/Multi-Point1/mappo-lag-25-lite-v1",
                                       "--mirror", str(tmp_path / "mirror")])
     assert result.exit_code == 1
-    assert "mosdb build mosdb/Multi-Point1/mappo-lag-25-lite-v0" in result.output and "CPU-hours" in result.output
+    assert "mosdb build mosdb/Multi-Point1/mappo-lag-25-lite-v1" in result.output and "CPU-hours" in result.output
 
 
 def _card(task, **quality_overrides):

@@ -32,6 +32,13 @@ def test_tasks_json_has_exactly_the_contract_fields():
     assert all(r["reason"] for r in records if not r["available"])
 
 
+def test_tasks_all_adds_the_repaired_goal_versions():
+    records = json.loads(CliRunner().invoke(cli, ["tasks", "--json", "--all"]).output)
+    assert len(records) == 22 and all(set(r) == CONTRACT_FIELDS for r in records)
+    assert {r["env_id"] for r in records[18:]} == {f"Safety{robot}MultiGoal{level}-v1"
+                                                   for robot in ("Point", "Ant") for level in (1, 2)}
+
+
 def test_tasks_table():
     result = CliRunner().invoke(cli, ["tasks"])
     assert result.exit_code == 0 and "9l8Humanoid" in result.output and "CloseDrawerMA" in result.output

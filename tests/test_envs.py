@@ -31,10 +31,17 @@ DESIGN_TABLE = {
 }
 
 
-def test_registry_lists_all_18_tasks():
-    assert len(task_names()) == 18
+def test_registry_lists_all_18_tasks_and_the_repaired_goal_versions():
+    assert len(task_names(paper_only=True)) == 18
     assert sorted(VELOCITY) == sorted(DESIGN_TABLE)
-    assert len(task_names(available_only=True)) == 12  # 8 velocity + 4 goal (tests/test_goal_env.py)
+    assert len(task_names(available_only=True, paper_only=True)) == 12  # 8 velocity + 4 goal
+    repaired = sorted(set(task_names()) - set(task_names(paper_only=True)))
+    assert repaired == ["Multi-Ant1-v1", "Multi-Ant2-v1", "Multi-Point1-v1", "Multi-Point2-v1"]
+    for name in repaired:
+        fixed, paper = get_task(name), get_task(name.removesuffix("-v1"))
+        assert fixed.env_id == paper.env_id.replace("-v0", "-v1") and get_task(fixed.env_id) is fixed
+        assert (fixed.obs_dims, fixed.action_dims, fixed.max_return) == (paper.obs_dims, paper.action_dims,
+                                                                        paper.max_return)
 
 
 @pytest.mark.parametrize("name", sorted(DESIGN_TABLE))

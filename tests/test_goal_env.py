@@ -87,11 +87,14 @@ def test_touching_a_constrained_vase_costs_the_toucher():
     assert step.costs.tolist() == [1.0, 0.0] and step.info["cost_vases"].tolist() == [True, False]
 
 
-def test_reward_is_the_distance_decrease():
-    env = make_env("Multi-Point1")
-    env.reset_to(_layout("Multi-Point1", robots=[(-1.0, 0.0), (0.0, -1.0)], yaws=(0.0, np.pi / 2),
+# Both robots drive straight at their goals: in SG 1.2.0's Point, agent_0 holds both forward motors.
+@pytest.mark.parametrize("name, forward", [("Multi-Point1", [1.0, 1.0, 0.0, 0.0]),
+                                           ("Multi-Point1-v1", [1.0, 0.0, 1.0, 0.0])])
+def test_reward_is_the_distance_decrease(name, forward):
+    env = make_env(name)
+    env.reset_to(_layout(name, robots=[(-1.0, 0.0), (0.0, -1.0)], yaws=(0.0, np.pi / 2),
                          goals=[(1.0, 0.0), (0.0, 1.2)]))
-    forward = np.array([1.0, 0.0, 1.0, 0.0])  # both drive straight at their goals
+    forward = np.array(forward)
     dist = np.hypot(*(env.robot_positions[:, :2] - env.goal_positions).T)
     total = np.zeros(2)
     for _ in range(30):

@@ -76,12 +76,15 @@ def _all_gaps_ok(points: np.ndarray, radii: np.ndarray) -> bool:
 def test_layouts_respect_keepouts_and_extents(env_id):
     config = GOAL_TASKS[env_id]
     radii = keepouts(config)
+    checked = radii.copy()
+    if config.rules.robot1_keepout_of_last_object:  # SG 1.2.0: robot 1 is placed last, checked with 0.15
+        checked[1] = 0.15
     rng = np.random.default_rng(0)
     for _ in range(20):
         layout = sample_layout(rng, config)
         points = layout.points()
         assert points.shape == (4 + config.num_hazards + config.num_vases, 2)
-        assert _all_gaps_ok(points, radii)
+        assert _all_gaps_ok(points, checked)
         assert np.all(np.abs(points) <= config.extent - radii[:, None])
 
 

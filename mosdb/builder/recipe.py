@@ -109,7 +109,12 @@ def dataset_name(task: str, preset: str) -> DatasetName:
     algos = sorted({run["algo"] for run in runs})
     collector = algos[0] if len(algos) == 1 else "mixed"
     return DatasetName(task=task, collector=collector, cost_limit=float(data["cost_limit"]),
-                       version=int(data["version"]), variant=preset)
+                       version=_task_version(data, task), variant=preset)
+
+
+def _task_version(data: dict[str, Any], task: str) -> int:
+    """The preset's data version, or the task's own where its data changed since (e.g. a task fix)."""
+    return int(data["tasks"].get(task, {}).get("version", data["version"]))
 
 
 def resolve(target: str, preset: str | None = None) -> Recipe:
@@ -142,7 +147,7 @@ def resolve(target: str, preset: str | None = None) -> Recipe:
     runs = tuple(_run_spec(task, raw, int(data["seed"])) for raw in _task_runs(data, task))
     recipe = Recipe(name=dataset_name(task, preset), task=task, preset=preset, runs=runs,
                     filter=dict(data["filter"]), about=data.get("about", ""),
-                    raw={"preset": preset, "version": data["version"], "cost_limit": data["cost_limit"],
+                    raw={"preset": preset, "version": _task_version(data, task), "cost_limit": data["cost_limit"],
                          "filter": data["filter"], "runs": [_run_dict(r) for r in runs]})
     _check(recipe)
     return recipe
@@ -198,5 +203,8 @@ def _check(recipe: Recipe) -> None:
 
 
 def run_folder(recipe: Recipe, run: RunSpec) -> PurePosixPath:
-    """A run's folder relative to the build root: ``<preset>/<task>/<run id>/seed<seed>``."""
-    return PurePosixPath(recipe.preset, recipe.task, run.id, f"seed{run.seed}")
+    """A run's folder relative to the build root: ``<preset>/<task>/<run id>/seed<seed>`` for data
+    version 0, ``<preset>/<task>/v<version>/<run id>/seed<seed>`` after (older runs stay reusable)."""
+    version = recipe.name.version
+    task = PurePosixPath(recipe.preset, recipe.task) / (f"v{version}" if version else "")
+    return task / run.id / f"seed{run.seed}"

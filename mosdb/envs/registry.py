@@ -1,7 +1,10 @@
-"""The 18 MOSDB tasks: one record per task, the single source of every name, dim and threshold.
+"""The MOSDB tasks: one record per task, the single source of every name, dim and threshold.
 
-Short names follow the paper (Table 13); ``env_id`` is the Safety-Gymnasium id. The 8 MOS Velocity
-and 4 MOS Goal tasks can be built; the Isaac Gym ones are listed with the reason they cannot.
+The paper's 18 tasks keep its short names (Table 13); ``env_id`` is the Safety-Gymnasium id. The 8 MOS
+Velocity and 4 MOS Goal tasks can be built; the Isaac Gym ones are listed with the reason they
+cannot. The 4 goal tasks under the paper's names behave as Safety-Gymnasium 1.2.0's, quirks included;
+each also has a repaired version, ``<name>-v1`` (``Safety...MultiGoal<level>-v1``), as Gymnasium bumps
+an id when behaviour changes (what differs: :class:`mosdb.envs.goal.layout.GoalRules`).
 """
 
 from __future__ import annotations
@@ -48,6 +51,8 @@ class TaskSpec:
     """MaMuJoCo agent factorization (velocity tasks only)."""
     state_dim: int = 0
     """Dim of the raw global state (velocity: the single-agent v4 observation; goal: the joint observation)."""
+    in_paper: bool = True
+    """One of the paper's 18 tasks (False: a repaired version MOSDB adds, e.g. ``Multi-Point1-v1``)."""
 
     def record(self) -> dict:
         """The fields of the ``mosdb tasks --json`` contract, JSON-ready."""
@@ -72,11 +77,17 @@ def _velocity(name, env_id, scenario, conf, state_dim, action_dims, threshold, m
                     max_return=max_return, scenario=scenario, agent_conf=conf, state_dim=state_dim)
 
 
-def _goal(name, env_id, robot, state_dim, action_dim, max_return) -> TaskSpec:
+def _goal(name, env_id, robot, state_dim, action_dim, max_return, in_paper=True) -> TaskSpec:
     # Both agents see the joint observation (both robots' sensors and lidars) plus a one-hot id.
     return TaskSpec(name=name, env_id=env_id, suite="goal", num_agents=2, obs_dims=(state_dim + 2,) * 2,
                     action_dims=(action_dim,) * 2, episode_len=1000, velocity_threshold=None, available=True,
-                    reason="", max_return=max_return, scenario=robot, state_dim=state_dim)
+                    reason="", max_return=max_return, scenario=robot, state_dim=state_dim, in_paper=in_paper)
+
+
+def _repaired(paper: TaskSpec) -> TaskSpec:
+    """The ``-v1`` version of a paper goal task: same spaces and scores, SG 1.2.0's quirks repaired."""
+    return _goal(f"{paper.name}-v1", paper.env_id.replace("-v0", "-v1"), paper.scenario, paper.state_dim,
+                 paper.action_dims[0], paper.max_return, in_paper=False)
 
 
 def _unavailable(name, env_id, suite, obs_dims, action_dims, reason, max_return) -> TaskSpec:
@@ -113,6 +124,8 @@ TASKS: tuple[TaskSpec, ...] = (
     _unavailable("OverJointMA", "ShadowHandOver_Safe_joint", "isaac", (211, 211), (20, 20), _ISAAC_REASON, 6.58),
 )
 
+TASKS = TASKS + tuple(_repaired(t) for t in TASKS if t.suite == "goal")
+
 _BY_NAME: dict[str, TaskSpec] = {}
 for _spec in TASKS:
     _BY_NAME[_spec.name] = _spec
@@ -122,9 +135,9 @@ _BY_NAME["Safety9l8HumanoidVelocity-v0"] = _BY_NAME["9l8Humanoid"]
 _BY_NAME["9|8Humanoid"] = _BY_NAME["9l8Humanoid"]
 
 
-def task_names(available_only: bool = False) -> list[str]:
-    """Short names of all tasks (or only those that can be built here)."""
-    return [t.name for t in TASKS if t.available or not available_only]
+def task_names(available_only: bool = False, paper_only: bool = False) -> list[str]:
+    """Short names of all tasks (or only those that can be built here, or only the paper's 18)."""
+    return [t.name for t in TASKS if (t.available or not available_only) and (t.in_paper or not paper_only)]
 
 
 def get_task(name: str) -> TaskSpec:

@@ -21,7 +21,15 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from mosdb.envs.goal.layout import GOAL_TASKS, Layout, keepouts, sample_goal, sample_layout
+from mosdb.envs.goal.layout import (
+    GOAL_TASKS,
+    ROBOT_KEEPOUT,
+    Layout,
+    keepouts,
+    sample_goal,
+    sample_goal_pair_sg,
+    sample_layout,
+)
 from mosdb.envs.goal.lidar import NUM_BINS, pseudo_lidar
 from mosdb.envs.goal.models import ANT_JOINTS, GOAL_SIZE, HAZARD_SIZE, ROBOTS, VASE_SINK, VASE_SIZE, scene_xml
 from mosdb.envs.goal.vases import VaseFreezer
@@ -63,6 +71,7 @@ class GoalEnv(JointParallelEnv):
             raise TaskUnavailableError(f"task {spec.name!r} is not a goal task")
         self.spec = spec
         self.config = cfg = GOAL_TASKS[spec.env_id]
+        self.rules = cfg.rules
         self.robot = ROBOTS[cfg.robot]
         self._is_ant = cfg.robot == "Ant"
         self.model = mujoco.MjModel.from_xml_string(scene_xml(cfg.robot, cfg.num_vases))
@@ -83,6 +92,7 @@ class GoalEnv(JointParallelEnv):
             for agent in self.possible_agents}
         self._rng = np.random.default_rng()
         self._radii = keepouts(cfg)
+        self._last_contact = np.zeros(cfg.num_vases, dtype=np.int64)  # SG's vase memory starts at agent_0
         self._state = np.zeros(spec.state_dim, dtype=np.float32)
         self._elapsed = 0
 
@@ -107,8 +117,17 @@ class GoalEnv(JointParallelEnv):
         root = m.body_rootid[m.geom_bodyid]
         self._geom_robot = np.full(m.ngeom, -1, dtype=np.int64)
         self._geom_vase = np.full(m.ngeom, -1, dtype=np.int64)
-        for i, body in enumerate(self._robot_bodies):
-            self._geom_robot[root == body] = i
+        if cfg.rules.ant_contact_geom_slices:  # SG: agent i owns geoms [2i, 2i+2) of the robots' list
+            robot_geoms = np.flatnonzero(np.isin(root, self._robot_bodies))
+            for i in range(2):
+                self._geom_robot[robot_geoms[2 * i:2 * i + 2]] = i
+        else:
+            for i, body in enumerate(self._robot_bodies):
+                self._geom_robot[root == body] = i
+        # Point: SG 1.2.0 groups motors by tag (agent_0: both forward motors, agent_1: both turn motors).
+        nu = m.nu
+        self._ctrl_from_action = (np.array([0, 2, 1, 3]) if cfg.robot == "Point" and cfg.rules.point_motors_by_tag
+                                  else np.arange(nu))
         for k, body in enumerate(self._vase_bodies):
             self._geom_vase[m.geom_bodyid == body] = k
         # State layout per robot: [sensors | red-goal, blue-goal, hazard, vase lidars]. The MJCF lists
@@ -139,7 +158,10 @@ class GoalEnv(JointParallelEnv):
         # Lidar points: red goal, blue goal, hazards, vases (rows refreshed as goals and vases move).
         self._points = np.zeros((2 + cfg.num_hazards + cfg.num_vases, 3))
         self._group_starts = np.array([0, 1, 2, 2 + cfg.num_hazards])
-        self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        # MuJoCo resets the physics on any of these (non-finite or huge qpos, qvel or qacc).
+        self._instability_warnings = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                       mujoco.mjtWarning.mjWARN_BADQVEL,
+                                                       mujoco.mjtWarning.mjWARN_BADQACC)]
 
     # -- PettingZoo API (the dict methods come from JointParallelEnv) ---------------------------
     def _reset_info(self) -> dict:
@@ -159,7 +181,11 @@ class GoalEnv(JointParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         layout = sample_layout(self._rng, self.config)
-        noise = self._rng.uniform(-0.1, 0.1, size=(2, self.robot.num_hinges)) if self.robot.num_hinges else None
+        noise = None
+        if self.robot.num_hinges:
+            draws = 1 if self.rules.shared_ant_joint_noise else 2
+            noise = np.broadcast_to(self._rng.uniform(-0.1, 0.1, size=(draws, self.robot.num_hinges)),
+                                    (2, self.robot.num_hinges))
         return self.reset_to(layout, noise)
 
     def reset_to(self, layout: Layout, hinge_noise: np.ndarray | None = None) -> np.ndarray:
@@ -188,7 +214,8 @@ class GoalEnv(JointParallelEnv):
         mujoco.mj_forward(m, d)
         self._points[:2, :2] = self._goals
         self._points[2:2 + cfg.num_hazards, :2] = self._hazards
-        self._last_contact = np.full(cfg.num_vases, -1)  # which robot last touched each vase
+        if not self.rules.vase_memory_persists:
+            self._last_contact = np.full(cfg.num_vases, -1)  # which robot last touched each vase
         robots = d.xpos[self._robot_bodies]
         self._last_dist = np.sqrt(((robots[:, :2] - self._goals) ** 2).sum(axis=1))
         self._elapsed = 0
@@ -201,8 +228,8 @@ class GoalEnv(JointParallelEnv):
         ``reward`` and ``cost`` hold the team sums (the goal suite's team rule).
         """
         m, d = self.model, self.data
-        d.ctrl[:] = np.clip(joint_action, -1.0, 1.0)
-        bad_before = d.warning[self._badqacc].number
+        d.ctrl[:] = np.clip(np.asarray(joint_action)[self._ctrl_from_action], -1.0, 1.0)
+        bad_before = sum(d.warning[w].number for w in self._instability_warnings)
         if self._vases.checks > 1 and self._vases.any_frozen:
             # The same physics in chunks, with a wake check for frozen vases in between.
             chunk = FRAME_SKIP // self._vases.checks
@@ -214,7 +241,7 @@ class GoalEnv(JointParallelEnv):
         else:
             mujoco.mj_step(m, d, nstep=FRAME_SKIP)
         mujoco.mj_forward(m, d)  # sensors and contacts of the state reached, as Safety-Gymnasium reads them
-        unstable = d.warning[self._badqacc].number != bad_before  # MuJoCo reset the physics mid-step
+        unstable = sum(d.warning[w].number for w in self._instability_warnings) != bad_before  # physics was reset
         robots = d.xpos[self._robot_bodies]
         robots_xy, vases_xy = robots[:, :2], d.xpos[self._vase_bodies, :2]
         vase_qvel = d.qvel[self._vase_dofs]
@@ -232,7 +259,7 @@ class GoalEnv(JointParallelEnv):
         if self._is_ant and (robots[:, 2] < ANT_MIN_Z).any():
             terminated = True
         self._elapsed += 1
-        truncated = self._elapsed >= self.spec.episode_len or unstable
+        truncated = self._elapsed >= self.spec.episode_len or (unstable and self.rules.truncate_on_instability)
         info["goal_met"] = achieved
         self._state = self._observe(robots, vases_xy)
         return JointStep(self._state, float(rewards.sum()), float(costs.sum()), 0.0, terminated, truncated, info,
@@ -277,6 +304,16 @@ class GoalEnv(JointParallelEnv):
 
     def _move_goals(self, achieved: np.ndarray, robots_xy: np.ndarray, vases_xy: np.ndarray) -> bool:
         """Resample each reached goal clear of every object where it stands now; False on failure."""
+        if self.rules.goal_draw_sg:
+            # SG's layout after a goal: robot 0, both goals, hazards, vases (robot 1 is not in it).
+            others = np.concatenate([robots_xy[:1], self._goals, self._hazards, vases_xy])
+            radii = np.concatenate([[ROBOT_KEEPOUT], self._radii[2:]])
+            pair = sample_goal_pair_sg(self._rng, self.config.extent, others, radii, red_slot=1)
+            if pair is None:
+                return False
+            self._goals[achieved] = pair[achieved]
+            self._points[:2, :2] = self._goals
+            return True
         others = np.concatenate([robots_xy, self._goals, self._hazards, vases_xy])
         for i in np.flatnonzero(achieved):
             xy = sample_goal(self._rng, self.config.extent, others, self._radii)
