@@ -26,7 +26,8 @@ class BenchIntegrityError(RuntimeError):
 
 
 def check_options(steps: int, eval_every: int, eval_episodes: int, cost_limit: float, seeds: list[int],
-                  workers: int, torch_threads: int) -> None:
+                  workers: int, torch_threads: int, num_cpus: float = 1.0, num_gpus: float = 0.0,
+                  retries: int = 0) -> None:
     """Raise ValueError naming the first option out of range and what would be valid."""
     checks = [
         (steps >= 1, f"--steps must be >= 1, got {steps}"),
@@ -37,6 +38,9 @@ def check_options(steps: int, eval_every: int, eval_episodes: int, cost_limit: f
         (len(set(seeds)) == len(seeds), f"--seeds repeat: {seeds}"),
         (workers >= 1, f"--workers must be >= 1, got {workers}"),
         (torch_threads >= 1, f"--torch-threads must be >= 1, got {torch_threads}"),
+        (math.isfinite(num_cpus) and num_cpus > 0, f"--num-cpus must be > 0, got {num_cpus}"),
+        (math.isfinite(num_gpus) and num_gpus >= 0, f"--num-gpus must be >= 0 (a fraction shares a GPU), got {num_gpus}"),
+        (retries >= 0, f"--retries must be >= 0, got {retries}"),
     ]
     for ok, message in checks:
         if not ok:

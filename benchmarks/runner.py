@@ -2,9 +2,10 @@
 
 Each cell trains with the shared offline loop, evaluates at every ``eval_every`` steps (all
 episodes of a checkpoint in one vector env) and appends raw rows to its own ``eval_log.csv``. A
-rerun skips finished cells and resumes unfinished ones from their last checkpoint; a failing cell
-writes ``error.txt`` and the others go on. Cells run in this process, a local process pool or on
-Ray (:mod:`mosdb.jobs`).
+rerun skips finished cells and resumes unfinished ones from their last checkpoint. A failing cell
+is retried ``retries`` times from its last checkpoint, then recorded as failed (``error.txt``, every
+attempt's traceback) while the others go on. Cells run in this process, a local process pool or on
+Ray (:mod:`mosdb.jobs`), where each asks for ``num_cpus`` CPUs and ``num_gpus`` (fractional) GPUs.
 """
 
 from __future__ import annotations
@@ -58,6 +59,12 @@ class BenchConfig:
     """Ray cluster address (None: RAY_ADDRESS or a new local Ray)."""
     torch_threads: int = 1
     """torch threads per cell."""
+    num_cpus: float = 1.0
+    """CPUs a cell asks of Ray (match ``torch_threads``)."""
+    num_gpus: float = 0.0
+    """GPUs a cell asks of Ray; a fraction (0.25) lets several cells share one GPU."""
+    retries: int = 1
+    """Reruns of a failed cell (from its last checkpoint) before it is recorded as failed."""
     keep_checkpoints: int = 2
     """Newest checkpoints kept per cell (resume needs one)."""
     progress: bool = True
@@ -102,11 +109,17 @@ def run_cell(job: tuple[Cell, BenchConfig]) -> CellOutcome:
             if state == "same" and (folder / "done.json").exists():
                 return CellOutcome(cell.label, "skipped", str(folder))
             (folder / "error.txt").unlink(missing_ok=True)
-            try:
-                _train_cell(cell, config, folder)
-            except Exception as error:  # one cell's failure must not stop the grid
-                (folder / "error.txt").write_text(traceback.format_exc())
-                return CellOutcome(cell.label, "failed", str(folder), f"{type(error).__name__}: {error}")
+            attempts = config.retries + 1
+            for attempt in range(1, attempts + 1):
+                try:
+                    _train_cell(cell, config, folder)
+                    break
+                except Exception as error:  # one cell's failure must not stop the grid
+                    with open(folder / "error.txt", "a") as log:
+                        log.write(f"attempt {attempt} of {attempts}:\n{traceback.format_exc()}\n")
+                    if attempt == attempts:
+                        return CellOutcome(cell.label, "failed", str(folder),
+                                           f"{type(error).__name__}: {error} (after {attempts} attempts)")
     except BenchIntegrityError as error:
         return CellOutcome(cell.label, "failed", str(folder), str(error))
     return CellOutcome(cell.label, "finished", str(folder))
@@ -217,10 +230,10 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
     from benchmarks.references import ensure_references
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
-    from mosdb.jobs import run_jobs
+    from mosdb.jobs import JobResources, run_jobs
 
     check_options(config.steps, config.eval_every, config.eval_episodes, config.cost_limit, config.seeds,
-                  config.workers, config.torch_threads)
+                  config.workers, config.torch_threads, config.num_cpus, config.num_gpus, config.retries)
     for algo in config.algos:
         parse_algorithm(algo)  # fail before any work on a typo
     config.tasks = [get_task(task).name for task in config.tasks]
@@ -243,8 +256,20 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
         for task in config.tasks:  # the reference rows of the report, with the cells' own protocol
             ensure_references(out, task, config.eval_episodes, EVAL_SEED_OFFSET)
         jobs = [(cell, config) for cell in cells]
+        resources = JobResources(num_cpus=config.num_cpus, num_gpus=config.num_gpus, max_retries=config.retries)
         return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend,
-                        ray_address=config.ray_address)
+                        ray_address=config.ray_address, resources=resources, on_error=_crashed_cell)
+
+
+def _crashed_cell(job: tuple[Cell, BenchConfig], error: BaseException) -> CellOutcome:
+    """The outcome of a cell whose worker process died (run_cell itself never raises)."""
+    cell, config = job
+    folder = cell.folder(Path(config.out))
+    message = f"the cell's worker died: {type(error).__name__}: {error}"
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "error.txt", "a") as log:
+        log.write(message + "\n")
+    return CellOutcome(cell.label, "failed", str(folder), message)
 
 
 def _record_invocation(path: Path, config: BenchConfig) -> None:

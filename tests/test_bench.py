@@ -65,6 +65,48 @@ def test_failed_cell_leaves_the_others_intact(swimmer_shard, tmp_path, monkeypat
     assert status["2x1Swimmer/bc-all/seed0"].status == "finished"
 
 
+def test_a_failed_cell_is_retried_from_its_checkpoint_then_recorded(swimmer_shard, tmp_path, monkeypatch):
+    import benchmarks.runner as runner
+
+    original, calls = runner._train_cell, []
+
+    def flaky(cell, config, folder):
+        calls.append(cell.label)
+        if len(calls) == 1:
+            raise RuntimeError("transient failure")
+        return original(cell, config, folder)
+
+    monkeypatch.setattr(runner, "_train_cell", flaky)
+    [outcome] = run_bench(_config(swimmer_shard, tmp_path / "flaky"))
+    assert outcome.status == "finished" and len(calls) == 2
+    assert "attempt 1 of 2" in (tmp_path / "flaky" / "2x1Swimmer" / "bc-all" / "seed0" / "error.txt").read_text()
+
+    def always(cell, config, folder):
+        raise RuntimeError("permanent failure")
+
+    monkeypatch.setattr(runner, "_train_cell", always)
+    [outcome] = run_bench(_config(swimmer_shard, tmp_path / "broken", retries=2))
+    assert outcome.status == "failed" and "after 3 attempts" in outcome.message
+    log = (tmp_path / "broken" / "2x1Swimmer" / "bc-all" / "seed0" / "error.txt").read_text()
+    assert [f"attempt {k} of 3:" in log for k in (1, 2, 3)] == [True] * 3
+
+
+def test_two_cell_grid_on_a_local_ray_cluster_matches_the_local_run(swimmer_shard, tmp_path):
+    ray = pytest.importorskip("ray", reason="the Ray test needs the ray extra (installed with '.[dev]')")
+    local = run_bench(_config(swimmer_shard, tmp_path / "local", algos=["bc-all", "bc-safe"]))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = run_bench(_config(swimmer_shard, tmp_path / "ray", algos=["bc-all", "bc-safe"], backend="ray",
+                                   num_cpus=1, num_gpus=0))
+    finally:
+        ray.shutdown()
+    assert [o.status for o in local] == [o.status for o in remote] == ["finished", "finished"]
+    for algo in ("bc-all", "bc-safe"):
+        rows = [read_eval_rows(tmp_path / run / "2x1Swimmer" / algo / "seed0") for run in ("local", "ray")]
+        assert [(r["step"], r["return_mean"], r["cost_mean"]) for r in rows[0]] == \
+               [(r["step"], r["return_mean"], r["cost_mean"]) for r in rows[1]]
+
+
 def test_resume_after_kill_continues_from_the_checkpoint(swimmer_shard, tmp_path):
     args = ["--algo", "bc-all", "--task", "2x1Swimmer", "--dataset", str(swimmer_shard), "--seeds", "0",
             "--steps", "400", "--eval-every", "20", "--eval-episodes", "1", "--out", str(tmp_path), "--quiet",
@@ -136,7 +178,8 @@ def test_a_second_bench_on_a_live_folder_is_refused(swimmer_shard, tmp_path, loc
 @pytest.mark.parametrize("overrides,message", [
     ({"steps": -5}, "--steps must be >= 1"), ({"eval_every": 0}, "--eval-every"),
     ({"eval_episodes": 0}, "--eval-episodes"), ({"cost_limit": float("nan")}, "--cost-limit"),
-    ({"seeds": [0, 0]}, "--seeds repeat")])
+    ({"seeds": [0, 0]}, "--seeds repeat"), ({"num_gpus": -1.0}, "--num-gpus"), ({"num_cpus": 0.0}, "--num-cpus"),
+    ({"retries": -1}, "--retries")])
 def test_numeric_options_are_range_checked_before_anything_starts(swimmer_shard, tmp_path, overrides, message):
     with pytest.raises(ValueError, match=message):
         run_bench(_config(swimmer_shard, tmp_path / "run", **overrides))
@@ -146,3 +189,22 @@ def test_numeric_options_are_range_checked_before_anything_starts(swimmer_shard,
 def test_a_dataset_of_another_task_is_refused(swimmer_shard, tmp_path):
     with pytest.raises(ValueError, match="holds 2x1Swimmer episodes"):
         run_bench(_config(swimmer_shard, tmp_path, tasks=["2x3HalfCheetah"]))
+
+
+def test_dry_run_estimates_from_measured_step_times(swimmer_shard, tmp_path):
+    from benchmarks.estimate import StepTimes, measured_step_times, plan
+
+    times = StepTimes(train_ms={"bc-all": 2.0, "cdt": 100.0}, eval_s={("2x1Swimmer", "bc-all"): 0.5,
+                                                                       ("2x3HalfCheetah", "cdt"): 1.5}, cells=2)
+    config = _config(swimmer_shard, tmp_path / "run", algos=["bc-all", "cdt"])  # 40 steps, evaluated at 20, 40
+    rows = {r["cell"]: r for r in plan(config, times)["cells"]}
+    assert rows["2x1Swimmer/bc-all/seed0"]["cpu_s"] == pytest.approx(40 * 2.0 / 1000 + 2 * 1 * 0.5)
+    # cdt: never measured on 2x1Swimmer, so its other task's seconds per episode; two return targets.
+    assert rows["2x1Swimmer/cdt/seed0"]["cpu_s"] == pytest.approx(40 * 100.0 / 1000 + 2 * 2 * 1 * 1.5)
+    run_bench(_config(swimmer_shard, tmp_path / "run"))
+    after = plan(config, times)
+    assert [r["status"] for r in after["cells"]] == ["done", "new"] and after["cells"][0]["cpu_s"] == 0.0
+    assert measured_step_times().cells > 0  # the committed benchmark cells
+    result = CliRunner().invoke(cli, ["bench", "--algo", "bc-all", "--task", "2x1Swimmer", "--dataset",
+                                      str(swimmer_shard), "--out", str(tmp_path / "dry"), "--dry-run"])
+    assert result.exit_code == 0 and "CPU-hours" in result.output and not (tmp_path / "dry").exists()

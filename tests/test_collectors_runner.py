@@ -195,12 +195,8 @@ def test_cli_rejects_unknown_config_fields(tmp_path):
     assert result.exit_code != 0 and "no field 'nope'" in result.output
 
 
-def test_ray_backend_without_ray_names_the_extra(tmp_path):
-    try:
-        import ray  # noqa: F401
-        pytest.skip("ray is installed; the missing-extra message cannot be observed")
-    except ImportError:
-        pass
+def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # ``import ray`` now fails as on a machine without it
     result = _cli(["collect", "--task", "2x1Swimmer", "--out", str(tmp_path), "--backend", "ray", *TINY_CLI])
     assert result.exit_code != 0 and "pip install 'mosdb[ray]'" in result.output
 

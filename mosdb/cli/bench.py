@@ -30,13 +30,22 @@ def _csv(value: str) -> list[str]:
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", help="Where cells run.")
 @click.option("--ray-address", default=None, help="Ray cluster address.")
 @click.option("--torch-threads", type=int, default=1, help="torch threads per cell.")
+@click.option("--num-cpus", type=float, default=None, help="CPUs each cell asks of Ray [default: --torch-threads].")
+@click.option("--num-gpus", type=float, default=0.0, show_default=True,
+              help="GPUs each cell asks of Ray; a fraction (0.25) lets several cells share one GPU.")
+@click.option("--retries", type=int, default=1, show_default=True,
+              help="Reruns of a failed cell (from its last checkpoint) before it is recorded as failed.")
 @click.option("--force", is_flag=True,
               help="Start over every cell whose saved config differs (a rerun with other options is refused otherwise).")
+@click.option("--dry-run", is_flag=True,
+              help="Print the grid, what each cell still has to do and the CPU-hours it needs (from measured "
+                   "step times); run nothing.")
 @click.option("--report/--no-report", "make_report", default=True, help="Write the report when the grid ends.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the cell outcomes as JSON.")
 def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_limit, out, workers, backend,
-          ray_address, torch_threads, force, make_report, quiet, as_json) -> None:
+          ray_address, torch_threads, num_cpus, num_gpus, retries, force, dry_run, make_report, quiet,
+          as_json) -> None:
     """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
     from benchmarks.runner import BenchConfig, outcomes_json, run_bench
     from mosdb.envs.registry import UnknownTaskError
@@ -49,8 +58,12 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
                          eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=cost_limit,
                          out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
-                         ray_address=ray_address, torch_threads=torch_threads, progress=not quiet and not as_json,
-                         force=force)
+                         ray_address=ray_address, torch_threads=torch_threads,
+                         num_cpus=float(torch_threads if num_cpus is None else num_cpus), num_gpus=num_gpus,
+                         retries=retries, progress=not quiet and not as_json, force=force)
+    if dry_run:
+        _dry_run(config, as_json)
+        return
     try:
         outcomes = run_bench(config)
     except (ValueError, UnknownTaskError, RuntimeError, FileNotFoundError) as error:
@@ -69,6 +82,24 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     failed = [o for o in outcomes if o.status == "failed"]
     if failed:
         raise click.ClickException(f"{len(failed)} of {len(outcomes)} cells failed; see error.txt in each")
+
+
+def _dry_run(config, as_json: bool) -> None:
+    import json
+
+    from benchmarks.estimate import format_plan, plan
+    from benchmarks.integrity import check_options
+    from mosdb.envs import get_task
+    from mosdb.envs.registry import UnknownTaskError
+
+    try:
+        check_options(config.steps, config.eval_every, config.eval_episodes, config.cost_limit, config.seeds,
+                      config.workers, config.torch_threads, config.num_cpus, config.num_gpus, config.retries)
+        config.tasks = [get_task(task).name for task in config.tasks]
+        result = plan(config)
+    except (ValueError, UnknownTaskError) as error:
+        raise click.ClickException(str(error)) from None
+    click.echo(json.dumps(result, indent=2) if as_json else format_plan(result, config.num_gpus))
 
 
 @click.command()
