@@ -81,7 +81,7 @@ class BC(CentralizedAlgorithm):
         return {"actor_loss": item(loss)}
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.spec, self.config.observation, lambda obs, _: self.actor(obs))
+        return self.actor_policy(lambda obs, _: self.actor(obs))
 
 
 class BCSafe(BC):

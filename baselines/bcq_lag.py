@@ -153,8 +153,7 @@ class BCQLag(CentralizedAlgorithm):
 
     def policy(self, seed: int = 0) -> ActorPolicy:
         """Stochastic acting (one VAE sample per step), reproducible from ``seed``."""
-        return ActorPolicy(self.spec, self.config.observation,
-                           lambda obs, g: self.actor(obs, self.vae.decode(obs, generator=g)), seed=seed)
+        return self.actor_policy(lambda obs, g: self.actor(obs, self.vae.decode(obs, generator=g)), seed=seed)
 
     def extra_state(self) -> dict:
         return {"controller": self.controller.state_dict()}

@@ -147,8 +147,7 @@ class BEARLag(CentralizedAlgorithm):
                 "lagrangian": multiplier, "alpha": item(np.exp(self.log_alpha))}
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.spec, self.config.observation, lambda obs, _: self.actor(obs, deterministic=True,
-                                                                                         with_logprob=False)[0])
+        return self.actor_policy(lambda obs, _: self.actor(obs, deterministic=True, with_logprob=False)[0])
 
     def extra_state(self) -> dict:
         return {"controller": self.controller.state_dict(), "log_alpha": self.log_alpha}

@@ -328,9 +328,10 @@ class CDTPolicy:
         self.timesteps[rows, pos] = np.minimum(self.t, self.model.timestep_emb.num_embeddings - 1)
         self.length = pos + 1
         self.model.eval()
-        mu = self.model(*(torch.from_numpy(a) for a in (self.states, self.actions, self.rtg, self.ctg,
-                                                      self.timesteps)))[0]
-        action = mu[torch.from_numpy(rows), torch.from_numpy(pos)].clamp(-1.0, 1.0).numpy()
+        device = self.algo.device
+        mu = self.model(*(torch.from_numpy(a).to(device) for a in (self.states, self.actions, self.rtg, self.ctg,
+                                                                 self.timesteps)))[0]
+        action = mu[torch.from_numpy(rows).to(device), torch.from_numpy(pos).to(device)].clamp(-1.0, 1.0).cpu().numpy()
         self.actions[rows, pos] = action
         return action
 

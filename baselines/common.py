@@ -120,11 +120,28 @@ class CentralizedAlgorithm:
     def __init__(self, config, spec):
         self.config, self.spec = config, spec
         self.num_updates = 0
+        self.device = torch.device("cpu")
         self.modules: dict[str, torch.nn.Module] = {}
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
 
+    def to(self, device) -> CentralizedAlgorithm:
+        """Move the modules and every tensor attribute (dual variables, statistics) to ``device``;
+        call before the first update (optimizer state is not moved)."""
+        from mosdb.offline.device import move_tensors
+
+        self.device = torch.device(device)
+        holder = type("Modules", (), {})()
+        vars(holder).update(self.modules)
+        move_tensors(holder, self.device, self.optimizers)
+        move_tensors(self, self.device, self.optimizers)
+        return self
+
     def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         return self.batches.sample(rng)
+
+    def actor_policy(self, act_fn, seed: int = 0) -> ActorPolicy:
+        """An :class:`ActorPolicy` acting with ``act_fn`` on this algorithm's device."""
+        return ActorPolicy(self.spec, self.config.observation, act_fn, seed=seed, device=self.device)
 
     def _step(self, name: str, loss: torch.Tensor) -> None:
         """One optimizer step of ``self.optimizers[name]`` on ``loss``."""
@@ -162,17 +179,18 @@ class ActorPolicy:
 
     view = "centralized"
 
-    def __init__(self, spec, observation: str, act_fn, seed: int = 0):
+    def __init__(self, spec, observation: str, act_fn, seed: int = 0, device="cpu"):
         self.spec, self.observation, self.act_fn, self.seed = spec, observation, act_fn, seed
-        self.generator = torch.Generator().manual_seed(seed)
+        self.device = torch.device(device)
+        self.generator = torch.Generator().manual_seed(seed)  # on the CPU: the same noise on every device
 
     def reset(self, num_envs: int) -> None:
         self.generator.manual_seed(self.seed)
 
     @torch.no_grad()
     def act(self, states: np.ndarray) -> np.ndarray:
-        obs = torch.from_numpy(joint_observations(states, self.spec, self.observation))
-        return self.act_fn(obs, self.generator).numpy()
+        obs = torch.from_numpy(joint_observations(states, self.spec, self.observation)).to(self.device)
+        return self.act_fn(obs, self.generator).cpu().numpy()
 
     def observe(self, rewards: np.ndarray, costs: np.ndarray, done: np.ndarray) -> None:
         pass

@@ -190,8 +190,7 @@ class COptiDICE(CentralizedAlgorithm):
                 "tau": item(F.softplus(self.tau)), "weighted_cost": item(weighted_c)}
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.spec, self.config.observation,
-                           lambda obs, _: self.actor.distribution(obs)[0].clamp(-1.0, 1.0))
+        return self.actor_policy(lambda obs, _: self.actor.distribution(obs)[0].clamp(-1.0, 1.0))
 
     def extra_state(self) -> dict:
         return {"lmbda": self.lmbda.detach().clone(), "tau": self.tau.detach().clone(), "obs_std": self.obs_std,

@@ -140,7 +140,7 @@ class CPQ(CentralizedAlgorithm):
             qc_next, _ = self.cost_critic_old.predict(next_obs, next_act)
             cost_backup = batch["costs"] + c.gamma * not_done * qc_next
             mu, std = self.actor.distribution(obs)
-            ood_act = (mu + std * torch.randn((N, *mu.shape))).reshape(N * B, -1)
+            ood_act = (mu + std * torch.randn((N, *mu.shape), device=mu.device)).reshape(N * B, -1)
             if c.ood_gradient:
                 ood_act = torch.tanh(ood_act)
             stacked = obs.unsqueeze(0).expand(N, *obs.shape).reshape(N * B, -1)
@@ -170,8 +170,7 @@ class CPQ(CentralizedAlgorithm):
                 "actor_loss": item(loss_actor), "qc_ood": item(qc_ood.mean()), "alpha": item(np.exp(self.log_alpha))}
 
     def policy(self) -> ActorPolicy:
-        return ActorPolicy(self.spec, self.config.observation, lambda obs, _: self.actor(obs, deterministic=True,
-                                                                                         with_logprob=False)[0])
+        return self.actor_policy(lambda obs, _: self.actor(obs, deterministic=True, with_logprob=False)[0])
 
     def extra_state(self) -> dict:
         return {"log_alpha": self.log_alpha}

@@ -203,7 +203,10 @@ class VAE(nn.Module):
                    generator: torch.Generator | None = None) -> torch.Tensor:
         """Decoder output before tanh, (..., act_dim); z ~ N(0, 1) clipped to +-0.5 when not given."""
         if z is None:
-            z = torch.randn((*obs.shape[:-1], self.latent_dim), generator=generator).clamp(-0.5, 0.5)
+            # With a generator (acting), drawn on its device (the CPU) and moved: the same noise on every device.
+            device = generator.device if generator is not None else obs.device
+            z = torch.randn((*obs.shape[:-1], self.latent_dim), generator=generator, device=device)
+            z = z.clamp(-0.5, 0.5).to(obs.device)
         h = F.relu(self.d2(F.relu(self.d1(torch.cat([obs, z], dim=-1)))))
         return self.d3(h)
 

@@ -11,6 +11,7 @@ Ray (:mod:`mosdb.jobs`), where each asks for ``num_cpus`` CPUs and ``num_gpus`` 
 from __future__ import annotations
 
 import json
+import re
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -65,6 +66,11 @@ class BenchConfig:
     """GPUs a cell asks of Ray; a fraction (0.25) lets several cells share one GPU."""
     retries: int = 1
     """Reruns of a failed cell (from its last checkpoint) before it is recorded as failed."""
+    device: str = "auto"
+    """``auto`` (CUDA when the cell's process sees it), ``cpu``, ``cuda`` or ``cuda:N``; resolved in each
+    cell and recorded in its ``done.json``. Like ``torch_threads`` it is not part of a cell's identity."""
+    bf16: bool = False
+    """Train under bfloat16 autocast (part of a cell's identity when on)."""
     keep_checkpoints: int = 2
     """Newest checkpoints kept per cell (resume needs one)."""
     progress: bool = True
@@ -78,9 +84,12 @@ class BenchConfig:
 
     def cell_config(self, cell: Cell) -> dict:
         """Everything that decides a cell's result; its hash is the cell's identity on reruns."""
-        return {"task": cell.task, "algo": cell.algo, "seed": cell.seed, "dataset": self.dataset,
-                "dataset_sha256": self.dataset_sha256.get(cell.task, []), "cost_limit": float(self.cost_limit),
-                "steps": self.steps, "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}
+        config = {"task": cell.task, "algo": cell.algo, "seed": cell.seed, "dataset": self.dataset,
+                  "dataset_sha256": self.dataset_sha256.get(cell.task, []), "cost_limit": float(self.cost_limit),
+                  "steps": self.steps, "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}
+        if self.bf16:  # only when on, so that the hashes of fp32 cells made before the option stay valid
+            config["bf16"] = True
+        return config
 
     def cells(self) -> list[Cell]:
         return [Cell(task, algo, seed) for task in self.tasks for algo in self.algos for seed in self.seeds]
@@ -142,8 +151,10 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
     from benchmarks.algorithms import builder, count_params, evaluation_policies, make_config, parse_algorithm
     from benchmarks.datasets import resolve_dataset
     from mosdb.offline import evaluate, load_checkpoint, train
+    from mosdb.offline.device import resolve_device
 
     torch.set_num_threads(config.torch_threads)
+    device = resolve_device(config.device)
     choice = parse_algorithm(cell.algo)
     shards = resolve_dataset(config.dataset, cell.task)
     params = count_params(choice, cell.task)
@@ -188,7 +199,7 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
     try:
         result = train(builder(choice), algo_config, shards, cell.task, folder, steps=config.steps, seed=cell.seed,
                        eval_every=config.eval_every, callback=on_checkpoint, resume=checkpoint is not None,
-                       keep_checkpoints=config.keep_checkpoints)
+                       keep_checkpoints=config.keep_checkpoints, device=str(device), bf16=config.bf16)
     finally:
         bar.close()
     trained = max(result.steps - result.start_step, 1)
@@ -197,6 +208,8 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
         "train_ms_per_step": round(1000 * (result.seconds - eval_seconds) / trained, 3),
         "eval_seconds": round(eval_seconds, 1),
         "wall_seconds": round(time.perf_counter() - run_began, 1),
+        "device": str(device),
+        "bf16": config.bf16,
     })
 
 
@@ -231,11 +244,16 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
     from mosdb.jobs import JobResources, run_jobs
+    from mosdb.offline.device import resolve_device
 
     check_options(config.steps, config.eval_every, config.eval_episodes, config.cost_limit, config.seeds,
                   config.workers, config.torch_threads, config.num_cpus, config.num_gpus, config.retries)
     for algo in config.algos:
         parse_algorithm(algo)  # fail before any work on a typo
+    if config.backend == "local":  # Ray cells resolve it where they run, which may see other GPUs
+        resolve_device(config.device)
+    elif not re.fullmatch(r"auto|cpu|cuda(:[0-9]+)?", config.device):
+        raise ValueError(f"unknown device {config.device!r}; expected one of auto, cpu, cuda, cuda:N")
     config.tasks = [get_task(task).name for task in config.tasks]
     # The dataset of every task, checked and hashed once, before any cell starts.
     for task in config.tasks:

@@ -77,6 +77,14 @@ class MOSDTAlgorithm:
         self.temperature_optim = torch.optim.Adam([self.log_temperature], lr=cfg.temperature_lr)
         self.optimizers = {"optim": self.optim, "temperature_optim": self.temperature_optim}
 
+    def to(self, device) -> MOSDTAlgorithm:
+        """Move the network, the entropy weights and their targets to ``device`` (before the first update)."""
+        from mosdb.offline.device import move_tensors
+
+        self.device = torch.device(device)
+        move_tensors(self, self.device, self.optimizers)
+        return self
+
     # --- data ---
     def _build_sampler(self, dataset) -> None:
         from mosdb.data import SequenceSampler

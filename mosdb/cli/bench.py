@@ -33,6 +33,9 @@ def _csv(value: str) -> list[str]:
 @click.option("--num-cpus", type=float, default=None, help="CPUs each cell asks of Ray [default: --torch-threads].")
 @click.option("--num-gpus", type=float, default=0.0, show_default=True,
               help="GPUs each cell asks of Ray; a fraction (0.25) lets several cells share one GPU.")
+@click.option("--device", default="auto", show_default=True,
+              help="Where cells train and act: auto (CUDA when visible), cpu, cuda or cuda:N.")
+@click.option("--bf16", is_flag=True, help="Train under bfloat16 autocast (losses within 2% of fp32 in tests).")
 @click.option("--retries", type=int, default=1, show_default=True,
               help="Reruns of a failed cell (from its last checkpoint) before it is recorded as failed.")
 @click.option("--force", is_flag=True,
@@ -44,8 +47,8 @@ def _csv(value: str) -> list[str]:
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the cell outcomes as JSON.")
 def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_limit, out, workers, backend,
-          ray_address, torch_threads, num_cpus, num_gpus, retries, force, dry_run, make_report, quiet,
-          as_json) -> None:
+          ray_address, torch_threads, num_cpus, num_gpus, device, bf16, retries, force, dry_run, make_report,
+          quiet, as_json) -> None:
     """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
     from benchmarks.runner import BenchConfig, outcomes_json, run_bench
     from mosdb.envs.registry import UnknownTaskError
@@ -60,7 +63,8 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
                          out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
                          ray_address=ray_address, torch_threads=torch_threads,
                          num_cpus=float(torch_threads if num_cpus is None else num_cpus), num_gpus=num_gpus,
-                         retries=retries, progress=not quiet and not as_json, force=force)
+                         device=device, bf16=bf16, retries=retries, progress=not quiet and not as_json,
+                         force=force)
     if dry_run:
         _dry_run(config, as_json)
         return

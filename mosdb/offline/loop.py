@@ -156,7 +156,8 @@ def _read_log(path: Path, upto: int) -> tuple[list[str], list[dict]]:
 def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.PathLike | Sequence,
           task: str, out_dir: str | os.PathLike, *, steps: int | None = None, seed: int | None = None,
           checkpoint_every: int | None = None, eval_every: int | None = None, callback: Callback | None = None,
-          resume: bool = False, keep_checkpoints: int | None = None) -> RunResult:
+          resume: bool = False, keep_checkpoints: int | None = None, device: str = "cpu",
+          bf16: bool = False) -> RunResult:
     """Train ``algorithm(config, spec, dataset)`` on a dataset and write a run folder.
 
     Args:
@@ -172,6 +173,9 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
             is written first); metrics it returns go to ``eval_log.csv``. Also called at the last step.
         resume: continue from ``latest`` (the config must equal the run's ``config.json``).
         keep_checkpoints: keep only this many newest checkpoints (None: all).
+        device: ``auto``, ``cpu``, ``cuda`` or ``cuda:N`` (:mod:`mosdb.offline.device`); batches are
+            moved there once per update. Recorded in ``run.json``, not in the config.
+        bf16: run each update under bfloat16 autocast (no loss scaling needed); fp32 otherwise.
 
     Raises:
         NaNLossError: a loss became NaN/inf (the row is logged; no checkpoint is written after it).
@@ -180,9 +184,11 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
 
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
+    from mosdb.offline.device import resolve_device, to_device
     from mosdb.seeding import set_seed
 
     keep_freed_memory()
+    device = resolve_device(device)
     spec = get_task(task)
     steps = int(config.update_steps if steps is None else steps)
     seed = int(config.seed if seed is None else seed)
@@ -192,6 +198,8 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
         raise ValueError(f"the dataset is for task {dataset.spec.name!r}, not {spec.name!r}")
     rng = set_seed(seed)
     algo = algorithm(config, spec, dataset)
+    if device.type != "cpu":
+        algo.to(device)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     resolved = dataclasses.asdict(getattr(algo, "config", config))
@@ -213,7 +221,8 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
     else:
         (out / "config.json").write_text(json.dumps(resolved, indent=2) + "\n")
     run = {"algorithm": getattr(algo, "name", type(algo).__name__), "task": spec.name,
-           "dataset": _dataset_paths(dataset_path), "seed": seed, "steps": steps}
+           "dataset": _dataset_paths(dataset_path), "seed": seed, "steps": steps, "device": str(device),
+           "bf16": bool(bf16)}
     (out / "run.json").write_text(json.dumps(run, indent=2) + "\n")
 
     log_path = out / "train_log.csv"
@@ -228,7 +237,9 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
     began = time.perf_counter()
     try:
         for step in range(start + 1, steps + 1):
-            losses = {k: float(v) for k, v in algo.update(algo.sample(rng)).items()}
+            batch = to_device(algo.sample(rng), device)
+            with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=bf16):
+                losses = {k: float(v) for k, v in algo.update(batch).items()}
             row = {"step": step, "seconds": round(time.perf_counter() - began, 4), **losses}
             if writer is None:
                 writer = csv.DictWriter(log_file, fieldnames=list(row), extrasaction="ignore")
@@ -263,7 +274,7 @@ def _append_eval(path: Path, row: dict) -> None:
 
 
 def load_algorithm(algorithm: Callable[..., Any], run_dir: str | os.PathLike,
-                   checkpoint: str | os.PathLike | None = None, with_dataset: bool = False):
+                   checkpoint: str | os.PathLike | None = None, with_dataset: bool = False, device: str = "cpu"):
     """Rebuild a trained algorithm from a run folder (``latest`` checkpoint unless one is given).
 
     ``algorithm`` must carry ``config_class``. Without ``with_dataset`` the dataset is not opened
@@ -283,5 +294,10 @@ def load_algorithm(algorithm: Callable[..., Any], run_dir: str | os.PathLike,
     path = Path(checkpoint) if checkpoint is not None else latest_checkpoint(run_dir)
     if path is None:
         raise FileNotFoundError(f"{run_dir} has no checkpoint")
+    from mosdb.offline.device import resolve_device
+
+    target = resolve_device(device)
+    if target.type != "cpu":
+        algo.to(target)
     algo.load_state_dict(load_checkpoint(path)["algorithm"])
     return algo
