@@ -24,11 +24,15 @@ def shard(tmp_path_factory):
                             max_steps=30)
 
 
-def test_readme_python_example_runs(tmp_path, monkeypatch):
+def test_readme_python_examples_run(tmp_path, monkeypatch):
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    code = text.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    section = text.split("## Python API", 1)[1].split("\n## ", 1)[0]
+    blocks = [part.split("```", 1)[0] for part in section.split("```python\n")[1:]]
+    assert len(blocks) == 2  # the library, then the OSRL drop-in (which reuses the first's names)
     monkeypatch.chdir(tmp_path)
-    exec(compile(code, "README.md", "exec"), {})
+    namespace: dict = {}
+    for code in blocks:
+        exec(compile(code, "README.md", "exec"), namespace)
 
 
 def test_load_by_path_and_by_name(shard, tmp_path):
