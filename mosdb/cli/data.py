@@ -169,19 +169,45 @@ def _check_out(out: Path, inputs, force: bool) -> None:
 
 @click.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--format", "fmt", type=click.Choice(["dsrl"]), default="dsrl",
-              help="dsrl: DSRL's seven flat keys on the centralized view.")
+@click.option("--format", "fmt", type=click.Choice(["dsrl", "minari"]), default="dsrl", show_default=True,
+              help="dsrl: DSRL's seven flat keys on the centralized view (one file); minari: a Minari dataset "
+                   "(needs pip install 'mosdb[minari]'), team cost in infos['cost'].")
 @click.option("--obs", type=click.Choice(["joint", "state"]), default="joint", show_default=True,
               help="joint: every agent's actor observation concatenated (what MOSDB's centralized baselines "
                    "train on, so OSRL sees their inputs); state: the raw global state.")
-@click.option("--out", required=True, type=_FILE, help="File to write.")
-@click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
-def export(files, fmt, obs, out, force) -> None:
-    """Export shards in another library's format (one flat file)."""
+@click.option("--out", required=True, type=click.Path(path_type=Path),
+              help="dsrl: the file to write; minari: the datasets root (read it with MINARI_DATASETS_PATH=OUT).")
+@click.option("--id", "dataset_id", default=None,
+              help="minari: the dataset id [default: mosdb/<task>/<collector>-<cost limit>-v0 from the shards].")
+@click.option("--force", is_flag=True, help="dsrl: replace OUT if it exists (never one of the input FILES).")
+def export(files, fmt, obs, out, dataset_id, force) -> None:
+    """Export shards in another library's format (DSRL's flat file, or a Minari dataset)."""
+    ds = _open(files)
+    if fmt == "minari":
+        from mosdb.data.minari_export import export_minari
+        from mosdb.names import DatasetName, InvalidNameError
+
+        if dataset_id is None:
+            meta = ds.metadata
+            try:
+                dataset_id = str(DatasetName(task=ds.spec.name, collector=str(meta.get("collector", "mixed")),
+                                             cost_limit=float(meta.get("cost_limit", 0.0))))
+            except InvalidNameError as error:
+                raise click.ClickException(f"no dataset id from the shards ({error}); pass --id") from None
+        if out.exists() and not out.is_dir():
+            raise click.ClickException(f"--out {out} is a file; Minari needs a folder (its datasets root)")
+        try:
+            path = export_minari(ds, dataset_id, out, obs)
+        except (RuntimeError, FileExistsError, ValueError) as error:
+            raise click.ClickException(str(error)) from None
+        click.echo(f"wrote {path} ({ds.num_steps} steps, {len(ds)} episodes, Minari id {dataset_id}; "
+                   f"read with MINARI_DATASETS_PATH={out})")
+        return
     from mosdb.data.summary import export_dsrl
 
+    if out.is_dir():
+        raise click.ClickException(f"--out {out} is a folder; DSRL's format is one file")
     _check_out(out, files, force)
-    ds = _open(files)
     path = export_dsrl(ds, out, obs)
     click.echo(f"wrote {path} ({ds.num_steps} steps, {len(ds)} episodes, format {fmt})")
 
