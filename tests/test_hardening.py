@@ -146,3 +146,23 @@ def test_bench_help_lists_the_algorithms():
     text = CliRunner().invoke(cli, ["bench", "--help"], terminal_width=400).output
     flat = " ".join(text.split())
     assert all(name in flat for name in known_names())
+
+
+@pytest.mark.parametrize("option,value,message", [
+    ("--rollout-length", "0", "x>=1"), ("--snapshot-every", "0", "x>=1"), ("--steps", "-5", "x>=1"),
+    ("--eval-episodes", "-1", "x>=0"), ("--num-envs", "0", "x>=1"), ("--cost-limit", "nan", "finite numbers >= 0"),
+    ("--seed", "-1", "integers >= 0"), ("--task", "2x4ant", "did you mean 2x4Ant?")])
+def test_collect_checks_its_options_before_anything_starts(tmp_path, option, value, message):
+    args = ["collect", "--task", "2x1Swimmer", "--out", str(tmp_path / "run"), "--quiet", option, value]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--reward-bins", "1000000000"], "1<=x<=10000"), (["--cost-bins", "0"], "1<=x<=10000"),
+    (["--cost-limit", "nan"], "finite number >= 0"), (["--cost-range", "5", "1"], "MIN < MAX"),
+    (["--reward-range", "0", "inf"], "MIN < MAX")])
+def test_filter_checks_its_options(shard, tmp_path, args, message):
+    result = CliRunner().invoke(cli, ["filter", str(shard), "--out", str(tmp_path / "f.h5"), *args])
+    assert result.exit_code == 2 and message in result.output and not (tmp_path / "f.h5").exists()

@@ -12,6 +12,25 @@ from pathlib import Path
 import click
 
 _FILE = click.Path(dir_okay=False, path_type=Path)
+MAX_BINS = 10_000
+"""Per axis: the filter's grid is cost x reward bins of counters, so 1e9 bins would ask for terabytes."""
+
+
+def _finite_limit(ctx, param, value):
+    """A cost limit: None or a finite number >= 0."""
+    import math
+
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise click.BadParameter(f"must be a finite number >= 0, got {value}")
+    return value
+
+
+def _finite_range(ctx, param, value):
+    import math
+
+    if value is not None and not (all(math.isfinite(v) for v in value) and value[0] < value[1]):
+        raise click.BadParameter(f"must be two finite numbers MIN < MAX, got {value}")
+    return value
 
 
 def _open(paths):
@@ -33,17 +52,17 @@ def _fmt(stats: dict) -> str:
 @click.command("filter")
 @click.argument("shards", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--out", required=True, type=_FILE, help="Curated shard to write.")
-@click.option("--cost-bins", default=10, type=click.IntRange(min=1), help="Bins on the cost-return axis.")
-@click.option("--reward-bins", default=50, type=click.IntRange(min=1), help="Bins on the reward-return axis.")
+@click.option("--cost-bins", default=10, type=click.IntRange(1, MAX_BINS), help="Bins on the cost-return axis.")
+@click.option("--reward-bins", default=50, type=click.IntRange(1, MAX_BINS), help="Bins on the reward-return axis.")
 @click.option("--max-per-bin", default=5, type=click.IntRange(min=1), help="Down-sample fuller cells to this many.")
 @click.option("--min-per-bin", default=2, type=click.IntRange(min=0),
               help="Drop cells with at most this many trajectories (outliers).")
-@click.option("--cost-range", nargs=2, type=float, default=None, metavar="MIN MAX",
+@click.option("--cost-range", nargs=2, type=float, default=None, metavar="MIN MAX", callback=_finite_range,
               help="Cost-return range of the grid (default: the data's).")
-@click.option("--reward-range", nargs=2, type=float, default=None, metavar="MIN MAX",
+@click.option("--reward-range", nargs=2, type=float, default=None, metavar="MIN MAX", callback=_finite_range,
               help="Reward-return range of the grid (default: the data's).")
 @click.option("--seed", default=0, type=int, help="Seed of the down-sampling.")
-@click.option("--cost-limit", default=None, type=float,
+@click.option("--cost-limit", default=None, type=float, callback=_finite_limit,
               help="Cost limit recorded in the curated file (default: the sources' common or largest).")
 @click.option("--force", is_flag=True, help="Replace --out if it exists.")
 @click.option("--json", "as_json", is_flag=True, help="Print the filter report as JSON.")
@@ -80,7 +99,7 @@ def filter_command(shards, out, cost_bins, reward_bins, max_per_bin, min_per_bin
 @click.option("--quality", is_flag=True,
               help="Add the quality figures: duplicates, shares around the limit, best safe return against the "
                    "paper's, and the zero-action and uniform-random reference policies (10 episodes, seed 0).")
-@click.option("--cost-limit", type=float, default=None,
+@click.option("--cost-limit", type=float, default=None, callback=_finite_limit,
               help="Limit the quality figures use. [default: the shard's cost_limit]")
 def info(files, as_json, quality, cost_limit) -> None:
     """Counts, return/cost statistics and metadata of a shard (several FILES: read as one dataset)."""
@@ -148,7 +167,8 @@ def verify(files, as_json) -> None:
 @click.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--out", type=_FILE, default=None, help="PNG to write (default: the first FILE with .png).")
-@click.option("--cost-limit", type=float, default=None, help="Cost limit to draw (default: the file's).")
+@click.option("--cost-limit", type=float, default=None, callback=_finite_limit,
+              help="Cost limit to draw (default: the file's).")
 @click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
 def plot(files, out, cost_limit, force) -> None:
     """Return-cost scatter of every episode, with the cost limit drawn (PNG)."""

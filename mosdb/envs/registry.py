@@ -145,5 +145,9 @@ def get_task(name: str) -> TaskSpec:
     try:
         return _BY_NAME[name]
     except KeyError:
+        import difflib
+
+        close = difflib.get_close_matches(str(name), list(_BY_NAME), n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]}?)" if close else ""
         valid = ", ".join(task_names())
-        raise UnknownTaskError(f"unknown task {name!r}; valid tasks are: {valid}") from None
+        raise UnknownTaskError(f"unknown task {name!r}{hint}; valid tasks are: {valid}") from None
