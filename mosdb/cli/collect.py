@@ -66,9 +66,8 @@ def collect(task, algo, cost_limit, steps, seed, out, resume, workers, backend, 
     """Train MAPPO-Lagrangian or MACPO and stream every episode into shards."""
     from collectors.sweep import expand, run_jobs
     from mosdb.envs import get_task
-    from mosdb.paths import mosdb_home
-
     from mosdb.envs.registry import UnknownTaskError
+    from mosdb.paths import mosdb_home
 
     try:
         tasks = [get_task(t).name for t in _split(task)]
