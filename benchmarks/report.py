@@ -57,7 +57,7 @@ def collect(run_dir: Path) -> dict:
         record = read_cell_record(folder)
         group = groups[(record.task, record.algo)]
         group["records"].append(record)
-        group["rows"].append(read_eval_rows(folder))
+        group["rows"].append(read_eval_rows(folder, strict=True))
         done = folder / "done.json"
         group["done"].append(json.loads(done.read_text()) if done.exists() else None)
     return dict(groups)

@@ -75,35 +75,68 @@ def read_cell_record(folder: Path) -> CellRecord:
     return CellRecord(**json.loads((folder / "cell.json").read_text()))
 
 
-def read_eval_rows(folder: Path) -> list[dict]:
-    """Rows of ``eval_log.csv`` with numeric fields parsed; an absent log reads as no rows."""
+class BrokenLogError(ValueError):
+    """An evaluation log with a torn or repeated row: the report refuses it rather than guess."""
+
+
+def read_eval_rows(folder: Path, strict: bool = False) -> list[dict]:
+    """Rows of ``eval_log.csv`` with numeric fields parsed; an absent log reads as no rows.
+
+    ``strict`` (the report): a row that does not parse (torn by a kill mid-write, or by two writers)
+    or a (step, target) that appears twice raises :class:`BrokenLogError` naming the file and line.
+    Otherwise (resuming a cell) such rows are skipped: that checkpoint is evaluated again.
+    """
     path = folder / "eval_log.csv"
     if not path.exists():
         return []
-    rows = []
+    rows, seen = [], {}
     with path.open(newline="") as handle:
-        for row in csv.DictReader(handle):
+        reader = csv.DictReader(handle)
+        if strict and tuple(reader.fieldnames or ()) != EVAL_COLUMNS:
+            raise BrokenLogError(f"{path}: header {reader.fieldnames} is not {list(EVAL_COLUMNS)}")
+        for row in reader:
+            line = reader.line_num
             try:
+                if None in row or any(row.get(key) is None for key in EVAL_COLUMNS):
+                    raise ValueError("wrong number of fields")
                 parsed = {key: (row[key] if key == "target" else float(row[key])) for key in EVAL_COLUMNS}
-            except (TypeError, ValueError):
-                continue  # a row torn by a kill mid-write; that checkpoint is evaluated again on resume
+            except (TypeError, ValueError) as error:
+                if strict:
+                    raise BrokenLogError(f"{path}, line {line}: a torn row ({error}); rerun the cell "
+                                         "(mosdb bench resumes it) or delete the line") from None
+                continue
             parsed["step"] = int(parsed["step"])
             parsed["episodes"] = int(parsed["episodes"])
+            key = (parsed["step"], parsed["target"])
+            if key in seen:
+                if strict:
+                    raise BrokenLogError(f"{path}, line {line}: step {key[0]} target {key[1]!r} was already "
+                                         f"logged on line {seen[key]} (two writers?)")
+                continue
+            seen[key] = line
             rows.append(parsed)
     return rows
 
 
 def append_eval_rows(folder: Path, rows: list[dict]) -> None:
-    """Append rows to ``eval_log.csv`` (header written on first use), flushed to disk."""
+    """Append whole rows to ``eval_log.csv`` (header written on first use) in one write, synced to disk."""
+    import io
+    import os
+
     path = folder / "eval_log.csv"
-    new = not path.exists()
-    with path.open("a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=EVAL_COLUMNS)
-        if new:
-            writer.writeheader()
-        for row in rows:
-            writer.writerow({key: row[key] for key in EVAL_COLUMNS})
-        handle.flush()
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=EVAL_COLUMNS)
+    if not path.exists():
+        writer.writeheader()
+    for row in rows:
+        writer.writerow({key: row[key] for key in EVAL_COLUMNS})
+    # One O_APPEND write: a reader or a second writer never sees half a row from this one.
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, buffer.getvalue().encode())
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def truncate_eval_rows(folder: Path, last_step: int) -> None:

@@ -41,7 +41,7 @@ def long_table(run_dir: Path) -> pd.DataFrame:
         ranges.setdefault(record.task, record.dataset_return_range)
         limits.setdefault(record.task, record.cost_limit)
         paper_max = get_task(record.task).max_return
-        for row in read_eval_rows(folder):
+        for row in read_eval_rows(folder, strict=True):
             rows.append({"task": record.task, "dataset": record.dataset, "dataset_sha256": sha, "algo": base,
                          "variant": variant, "seed": record.seed, "step": row["step"], "target": row["target"],
                          "return": row["return_mean"], "return_std": row["return_std"], "cost": row["cost_mean"],

@@ -208,3 +208,19 @@ def test_dry_run_estimates_from_measured_step_times(swimmer_shard, tmp_path):
     result = CliRunner().invoke(cli, ["bench", "--algo", "bc-all", "--task", "2x1Swimmer", "--dataset",
                                       str(swimmer_shard), "--out", str(tmp_path / "dry"), "--dry-run"])
     assert result.exit_code == 0 and "CPU-hours" in result.output and not (tmp_path / "dry").exists()
+
+
+@pytest.mark.parametrize("damage,message", [("duplicate", "was already logged on line 2"), ("torn", "a torn row")])
+def test_report_refuses_a_torn_or_duplicated_log(swimmer_shard, tmp_path, damage, message):
+    run_bench(_config(swimmer_shard, tmp_path))
+    log = tmp_path / "2x1Swimmer" / "bc-all" / "seed0" / "eval_log.csv"
+    lines = log.read_text().splitlines(keepends=True)
+    if damage == "duplicate":  # a second writer repeating a checkpoint's row
+        log.write_text("".join(lines + [lines[1]]))
+    else:  # a row cut mid-write
+        log.write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    result = CliRunner().invoke(cli, ["report", str(tmp_path), "--no-plots"])
+    assert result.exit_code == 1 and message in result.output and "eval_log.csv" in result.output
+    assert "Traceback" not in result.output
+    # Resuming the cell (not strict) still reads the good rows.
+    assert [r["step"] for r in read_eval_rows(log.parent)][:1] == [20]

@@ -80,7 +80,10 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     if make_report and any(o.status != "failed" for o in outcomes):
         from benchmarks.report import write_report
 
-        written = write_report(Path(config.out))
+        try:
+            written = write_report(Path(config.out))
+        except (ValueError, FileNotFoundError) as error:
+            raise click.ClickException(f"the cells ran, but the report failed: {error}") from None
         if not as_json:
             click.echo(f"report: {written[0].parent}")
     failed = [o for o in outcomes if o.status == "failed"]
