@@ -238,10 +238,19 @@ def build_manifest(root: Path, *, flat: bool = False) -> BuildResult:
     ``/`` replaced by ``__``, for hosts without folders (GitHub release assets): upload each file under
     that name.
     """
+    from mosdb.data.isolated import shard_problems_isolated
+
     root = Path(root)
     grouped: dict[str, list[tuple[FileEntry, Summary | None]]] = {}
     skipped: list[str] = []
-    for path in _walk_files(root):
+    files = _walk_files(root)
+    # Shards are read in a child first: one that crashes the HDF5 library is named, not a segfault.
+    shards = [p for p in files if p.suffix in SHARD_SUFFIXES and not p.name.endswith(_SCRATCH_SUFFIXES)]
+    for path, problems in zip(shards, shard_problems_isolated(shards), strict=True):
+        crash = [p for p in problems if "crashed the HDF5 library" in p or "gave no answer" in p]
+        if crash:
+            raise ManifestError(f"{path}: {crash[0]}")
+    for path in files:
         rel = path.relative_to(root).as_posix()
         parts = rel.split("/")
         if rel == MANIFEST_NAME or any(p.startswith(".") for p in parts) or rel.endswith(_SCRATCH_SUFFIXES):
@@ -256,7 +265,11 @@ def build_manifest(root: Path, *, flat: bool = False) -> BuildResult:
             sha256=sha256_file(path),
             url=rel.replace("/", "__") if flat else None,
         )
-        summary = read_shard_summary(path) if path.suffix in SHARD_SUFFIXES else None
+        try:
+            summary = read_shard_summary(path) if path.suffix in SHARD_SUFFIXES else None
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as error:  # h5py's errors on corrupt files
+            raise ManifestError(f"{path}: not a readable shard ({type(error).__name__}: {error}); "
+                                f"mosdb verify {path} says more") from None
         grouped.setdefault(name, []).append((entry, summary))
     datasets = tuple(
         DatasetEntry(
@@ -270,11 +283,13 @@ def build_manifest(root: Path, *, flat: bool = False) -> BuildResult:
 
 
 def _walk_files(root: Path) -> list[Path]:
-    """All regular files below ``root``, sorted, without following directory symlinks (no loops)."""
+    """All regular files below ``root``, sorted, without following directory symlinks (no loops) and
+    without file symlinks: a link could publish any file of the machine (``/etc/passwd``)."""
     found: list[Path] = []
     for folder, dirs, files in os.walk(root):
         dirs.sort()
-        found.extend(Path(folder) / f for f in sorted(files) if (Path(folder) / f).is_file())
+        found.extend(Path(folder) / f for f in sorted(files)
+                     if (Path(folder) / f).is_file() and not (Path(folder) / f).is_symlink())
     return sorted(found)
 
 

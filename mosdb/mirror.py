@@ -102,7 +102,8 @@ class DatasetResult:
 
 
 def validate_if_available(path: Path) -> None:
-    """The default validator: ``mosdb.data.validate.validate_shard`` when that module exists, else nothing.
+    """The default validator: ``mosdb.data.validate``'s checks, run in a child process, when that module
+    exists, else nothing.
 
     Looked up at call time, so downloads gain validation as soon as the shard schema lands; a module
     that exists but fails to import raises, rather than silently skipping validation.
@@ -113,7 +114,14 @@ def validate_if_available(path: Path) -> None:
         return
     if spec is None:
         return
-    importlib.import_module("mosdb.data.validate").validate_shard(path)
+    # In a child process: a file that crashes the HDF5 library fails its download with a message
+    # instead of killing it (and every rerun) with a segfault.
+    from mosdb.data.isolated import shard_problems_isolated
+    from mosdb.data.schema import ShardError
+
+    problems = shard_problems_isolated([path])[0]
+    if problems:
+        raise ShardError(path, "; ".join(problems))
 
 
 def resolve_mirror(mirror: str | None = None) -> str:

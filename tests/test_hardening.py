@@ -166,3 +166,28 @@ def test_collect_checks_its_options_before_anything_starts(tmp_path, option, val
 def test_filter_checks_its_options(shard, tmp_path, args, message):
     result = CliRunner().invoke(cli, ["filter", str(shard), "--out", str(tmp_path / "f.h5"), *args])
     assert result.exit_code == 2 and message in result.output and not (tmp_path / "f.h5").exists()
+
+
+def test_isolated_validation_names_a_file_that_kills_the_reader(shard, tmp_path, monkeypatch):
+    """A child that dies (as on a segfault inside HDF5) becomes a problem naming that file only."""
+    import mosdb.data.isolated as isolated
+
+    other = tmp_path / "other.h5"
+    other.write_bytes(shard.read_bytes())
+    code = ("import os, sys, json\n"
+            "if any(p.endswith('other.h5') for p in sys.argv[1:]): os.kill(os.getpid(), 11)\n"
+            "print(json.dumps([[] for _ in sys.argv[1:]]))\n")
+    monkeypatch.setattr(isolated, "_CHILD", code)
+    assert isolated.shard_problems_isolated([shard, other]) == [
+        [], ["reading it crashed the HDF5 library (signal SIGSEGV): the file is corrupt"]]
+
+
+def test_the_cli_error_boundary_gives_one_line(shard, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")  # so that --out's parent cannot be created, even by root
+    for args in (["export", str(shard), "--out", str(blocker / "x.h5")],
+                 ["filter", str(shard), "--out", str(blocker / "f.h5")],
+                 ["plot", str(shard), "--out", str(blocker / "p.png")]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 1 and "Traceback" not in result.output, (args, result.output)
+        assert "Error:" in result.output and "a-file" in result.output

@@ -13,9 +13,7 @@ import logging
 import random
 import re
 import socket
-import sys
 import threading
-import types
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -450,25 +448,25 @@ def test_validator_sees_each_h5_before_its_rename(tmp_path: Path) -> None:
     assert not (dest / SWIMMER / "empty.h5").exists() and not (dest / SWIMMER / "empty.h5.partial").exists()
 
 
-def test_default_validator_is_mosdb_data_validate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[Path] = []
-    package = types.ModuleType("mosdb.data")
-    package.__path__ = []  # type: ignore[attr-defined]
-    package.__spec__ = importlib_spec("mosdb.data", package=True)
-    module = types.ModuleType("mosdb.data.validate")
-    module.__spec__ = importlib_spec("mosdb.data.validate")
-    module.validate_shard = calls.append  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "mosdb.data", package)
-    monkeypatch.setitem(sys.modules, "mosdb.data.validate", module)
+def test_default_validator_checks_each_shard_in_a_child_process(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import mosdb.data.isolated as isolated
+
+    calls: list[str] = []
+
+    def record(paths):
+        calls.extend(Path(p).name for p in paths)
+        return [[] for _ in paths]
+
     _publish_shards(tmp_path / "mirror")
+    monkeypatch.setattr(isolated, "shard_problems_isolated", record)
     mirror.download([ANT], mirror=str(tmp_path / "mirror"), dest_dir=tmp_path / "out")
-    assert [p.name for p in calls] == ["good.h5.partial"]
-
-
-def importlib_spec(name: str, package: bool = False) -> object:
-    from importlib.machinery import ModuleSpec
-
-    return ModuleSpec(name, None, is_package=package)
+    assert calls == ["good.h5.partial"]
+    # Unpatched, the published bytes (not an HDF5 file) fail the real validator and are deleted.
+    monkeypatch.undo()
+    with pytest.raises(mirror.MirrorError, match="matches its checksum but is not a valid shard"):
+        mirror.download([ANT], mirror=str(tmp_path / "mirror"), dest_dir=tmp_path / "out2")
+    assert not list((tmp_path / "out2").rglob("*.h5*"))
 
 
 # --- file:// mirrors and mirror resolution --------------------------------------------------------

@@ -34,9 +34,15 @@ def _finite_range(ctx, param, value):
 
 
 def _open(paths):
-    """Open shards as one dataset, turning a bad file into a one-line CLI error."""
+    """Open shards as one dataset, turning a bad file (its root attributes checked first) into a
+    one-line CLI error; a problem found later, in an episode, reaches the CLI's error boundary."""
     from mosdb.data import ShardError, open_dataset
+    from mosdb.data.validate import root_problems
 
+    for path in paths:
+        problems = root_problems(path)
+        if problems:
+            raise click.ClickException(f"{path}: {'; '.join(problems[:3])} (mosdb verify {path} lists all)")
     try:
         return open_dataset(list(paths))
     except ShardError as exc:
@@ -146,13 +152,14 @@ def info(files, as_json, quality, cost_limit) -> None:
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON record per file (a list).")
 def verify(files, as_json) -> None:
-    """Check each shard against the format contract; exits 1 if any fails."""
-    from mosdb.data import shard_problems
+    """Check each shard against the format contract; exits 1 if any fails.
 
-    records = []
-    for path in files:
-        problems = shard_problems(path)
-        records.append({"path": str(path), "ok": not problems, "problems": problems})
+    The files are read in a child process, so one that crashes the HDF5 library is reported as corrupt.
+    """
+    from mosdb.data.isolated import shard_problems_isolated
+
+    records = [{"path": str(path), "ok": not problems, "problems": problems}
+               for path, problems in zip(files, shard_problems_isolated(files), strict=True)]
     if as_json:
         click.echo(json.dumps(records, indent=2))
     else:

@@ -7,7 +7,34 @@ import click
 from mosdb import __version__
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
+def _expected(error: BaseException) -> bool:
+    """Failures of the input or the machine (a corrupt shard, a bad manifest, a missing or unwritable
+    file, a full disk), not bugs: they get one line, a bug keeps its traceback."""
+    from mosdb.api import DatasetNotFoundError
+    from mosdb.data.schema import ShardError
+    from mosdb.manifest import ManifestError
+
+    return isinstance(error, (ShardError, ManifestError, DatasetNotFoundError, OSError))
+
+
+class _ErrorBoundary(click.Group):
+    """The one error boundary of the CLI: an expected failure becomes ``Error: <what>`` on stderr, exit 1."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.Exit, click.ClickException, click.Abort, KeyboardInterrupt):
+            raise
+        except Exception as error:
+            if _expected(error):
+                text = str(error) or type(error).__name__
+                if isinstance(error, OSError) and error.filename and str(error.filename) not in text:
+                    text = f"{error.filename}: {text}"
+                raise click.ClickException(text) from None
+            raise
+
+
+@click.group(cls=_ErrorBoundary, context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
 @click.version_option(__version__, prog_name="mosdb")
 def cli() -> None:
     """MOSDB: datasets and benchmarks for multi-agent offline safe RL."""

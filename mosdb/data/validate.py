@@ -94,7 +94,51 @@ def _check_root(meta: dict, problems: _Problems) -> tuple | None:
         low = high = None
     if meta["team_signal"] not in TEAM_SIGNAL_RULES:
         problems.add(f"team_signal is {meta['team_signal']!r}, expected one of {TEAM_SIGNAL_RULES}")
+    for key in ("num_episodes", "num_steps"):  # readers allocate by them: 1e11 must not pass
+        if not _is_count(meta[key]):
+            problems.add(f"root attribute {key} is {meta[key]!r}, expected an integer in [0, 2**40)")
+    if "cost_limit" in meta and not _is_limit(meta["cost_limit"]):
+        problems.add(f"root attribute cost_limit is {meta['cost_limit']!r}, expected a finite number >= 0")
     return spec, n, action_dims, low, high
+
+
+def _is_count(value) -> bool:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return False
+    return number.is_integer() and 0 <= number < 2**40
+
+
+def _is_limit(value) -> bool:
+    if isinstance(value, (str, bytes)):
+        return False
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return False
+    return bool(np.isfinite(number)) and number >= 0
+
+
+def root_problems(path: str | os.PathLike) -> list[str]:
+    """What is wrong with a shard's root attributes alone (cheap: no episode is read); empty when fine."""
+    path = Path(path)
+    problems = _Problems(20)
+    try:
+        f = open_h5(path)
+    except ShardError as exc:
+        return [exc.problem]
+    try:
+        with reading(path, "root attributes (corrupt data?)"), f:
+            meta = root_metadata(f.attrs)
+            check_header(path, meta)
+            with reading(path, "malformed root attributes"):
+                _check_root(meta, problems)
+    except _TooMany:
+        pass
+    except ShardError as exc:
+        problems.append(exc.problem)
+    return list(problems)
 
 
 def _expect(problems: _Problems, where: str, data: np.ndarray, shape: tuple, kind: str) -> bool:
@@ -195,7 +239,9 @@ def shard_problems(path: str | os.PathLike, max_problems: int = 20) -> list[str]
     except ShardError as exc:
         return [exc.problem]
     try:
-        with f:
+        # The outer ``reading``: a corrupt link table or heap can fail anywhere (listing the episodes,
+        # the index, closing); it is a problem of the file, not a crash of the validator.
+        with reading(path, "the file's structure (corrupt data?)"), f:
             with reading(path, "root attributes"):
                 meta = root_metadata(f.attrs)
             check_header(path, meta)
