@@ -191,3 +191,18 @@ def test_the_cli_error_boundary_gives_one_line(shard, tmp_path):
         result = CliRunner().invoke(cli, args)
         assert result.exit_code == 1 and "Traceback" not in result.output, (args, result.output)
         assert "Error:" in result.output and "a-file" in result.output
+
+
+def test_manifest_never_publishes_a_symlink_or_a_partial_file(shard, tmp_path):
+    from mosdb.manifest import build_manifest
+
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for publishing")
+    folder = tmp_path / "mirror" / "mosdb" / "2x1Swimmer" / "demo-25-v0"
+    folder.mkdir(parents=True)
+    (folder / "shard-000.h5").write_bytes(shard.read_bytes())
+    (folder / "shard-001.h5.partial").write_bytes(b"half")
+    (folder / "passwd").symlink_to(secret)
+    result = build_manifest(tmp_path / "mirror")
+    [entry] = result.manifest.datasets
+    assert [f.path.rsplit("/", 1)[1] for f in entry.files] == ["shard-000.h5"]
