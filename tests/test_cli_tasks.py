@@ -42,3 +42,10 @@ def test_tasks_all_adds_the_repaired_goal_versions():
 def test_tasks_table():
     result = CliRunner().invoke(cli, ["tasks"])
     assert result.exit_code == 0 and "9l8Humanoid" in result.output and "CloseDrawerMA" in result.output
+
+
+def test_top_level_help_keeps_whole_descriptions():
+    result = CliRunner().invoke(cli, ["--help"])
+    flat = " ".join(result.output.split())
+    assert result.exit_code == 0 and "..." not in result.output.split("Commands:")[1].replace("<N>/...", "")
+    assert "Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells." in flat

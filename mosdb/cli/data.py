@@ -140,8 +140,12 @@ def info(files, as_json, quality, cost_limit) -> None:
     prov = record.get("provenance")
     if prov:
         f = prov["filter"]
+        files = [s["file"] for s in prov["sources"]]
+        # A shard's folder names its run (<run>/seed<k>/shards/x.h5): list runs, not every file (--json has them).
+        runs = list(dict.fromkeys(f_.split("/shards/")[0] if "/shards/" in f_ else f_ for f_ in files))
+        shown = ", ".join(runs[:8]) + (f", ... ({len(runs) - 8} more)" if len(runs) > 8 else "")
         click.echo(f"  filtered    kept {f['num_kept']} of {f['num_input']} (seed {f['seed']}) from "
-                   f"{len(prov['sources'])} shard(s): " + ", ".join(s["file"] for s in prov["sources"]))
+                   f"{len(files)} shard(s) of {len(runs)} source(s): {shown}")
     if "quality" in record:
         click.echo("  quality")
         for line in format_quality(record["quality"]):
