@@ -112,3 +112,22 @@ def test_export_dsrl_defaults_to_the_baselines_joint_observation(demo, tmp_path)
     with h5py.File(out) as f:
         assert f["observations"].shape == (480, 20) and f.attrs["observations"] == "joint"
         np.testing.assert_array_equal(f["observations"][()], joint_observation(view.observations, 2))
+
+
+def test_plot_colours_by_source_run(tmp_path):
+    from mosdb.data import build_demo_shard, open_dataset
+    from mosdb.data.summary import episode_sources
+
+    shards = []
+    for run, seed in (("mappo-lag-25", 0), ("mappo-lag-5", 1)):
+        folder = tmp_path / run / "seed0" / "shards"
+        folder.mkdir(parents=True)
+        shards.append(build_demo_shard(folder / "it000001-000001.h5", episodes=4, seed=seed, max_steps=20))
+    pooled = open_dataset(shards)
+    assert episode_sources(pooled) == ["mappo-lag-25/seed0"] * 4 + ["mappo-lag-5/seed0"] * 4
+    curated = tmp_path / "curated.h5"
+    assert CliRunner().invoke(cli, ["filter", *map(str, shards), "--out", str(curated), "--min-per-bin", "0"]).exit_code == 0
+    labels = episode_sources(open_dataset(curated))
+    assert set(labels) <= {"mappo-lag-25/seed0", "mappo-lag-5/seed0"} and len(labels) == len(open_dataset(curated))
+    result = CliRunner().invoke(cli, ["plot", str(curated), "--out", str(tmp_path / "s.png"), "--color-by", "source"])
+    assert result.exit_code == 0 and (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"

@@ -180,14 +180,16 @@ def verify(files, as_json) -> None:
 @click.option("--out", type=_FILE, default=None, help="PNG to write (default: the first FILE with .png).")
 @click.option("--cost-limit", type=float, default=None, callback=_finite_limit,
               help="Cost limit to draw (default: the file's).")
+@click.option("--color-by", type=click.Choice(["safety", "source"]), default="safety", show_default=True,
+              help="safety: under or over the limit; source: the run each episode came from (collector x limit).")
 @click.option("--force", is_flag=True, help="Replace OUT if it exists (never one of the input FILES).")
-def plot(files, out, cost_limit, force) -> None:
+def plot(files, out, cost_limit, color_by, force) -> None:
     """Return-cost scatter of every episode, with the cost limit drawn (PNG)."""
     from mosdb.data.summary import plot_returns
 
     out = out or files[0].with_suffix(".png")
     _check_out(out, files, force)
-    click.echo(str(plot_returns(_open(files), out, cost_limit)))
+    click.echo(str(plot_returns(_open(files), out, cost_limit, color_by)))
 
 
 def _check_out(out: Path, inputs, force: bool) -> None:

@@ -106,7 +106,36 @@ def export_dsrl(ds: Dataset, out: str | os.PathLike, obs: str = "joint") -> Path
     return out
 
 
-def plot_returns(ds: Dataset, out: str | os.PathLike, cost_limit: float | None = None) -> Path:
+def episode_sources(ds: Dataset) -> list[str]:
+    """Per episode, the run it came from: a shard's run folder (``<run>/seed<k>`` before ``/shards/``),
+    through a curated file's provenance (``source_shard``) where it has one."""
+    import h5py
+
+    def run_of(name: str) -> str:
+        return name.split("/shards/")[0] if "/shards/" in name else Path(name).stem
+
+    labels: list[str] = []
+    for k, path in enumerate(ds.paths):
+        records = ds.provenance(k).get("sources")
+        sources = [s["file"] for s in records] if isinstance(records, list) else None
+        with h5py.File(path, "r") as f:
+            for name in sorted(f["episodes"]):
+                attrs = f["episodes"][name].attrs
+                if sources is not None and "source_shard" in attrs and 0 <= int(attrs["source_shard"]) < len(sources):
+                    labels.append(run_of(sources[int(attrs["source_shard"])]))
+                else:
+                    labels.append(run_of(Path(path).resolve().as_posix()) if len(ds.paths) > 1 else Path(path).stem)
+    absolute = sorted({label for label in labels if label.startswith("/")})
+    if len(absolute) > 1:  # raw shards of several runs: name each run relative to their common folder
+        common = os.path.commonpath(absolute)
+        labels = [os.path.relpath(label, common) if label.startswith("/") else label for label in labels]
+    if len(labels) != len(ds):
+        raise ValueError(f"found {len(labels)} episodes' sources for {len(ds)} episodes")
+    return labels
+
+
+def plot_returns(ds: Dataset, out: str | os.PathLike, cost_limit: float | None = None,
+                 color_by: str = "safety") -> Path:
     """Return-cost scatter of every episode with the cost limit drawn (the paper's Fig. 5), PNG."""
     import matplotlib
 
@@ -115,13 +144,20 @@ def plot_returns(ds: Dataset, out: str | os.PathLike, cost_limit: float | None =
 
     limit = float(ds.metadata["cost_limit"]) if cost_limit is None else float(cost_limit)
     costs, returns = ds.episode_cost_returns(), ds.episode_returns()
+    if color_by == "source":
+        from mosdb.builder.plots import scatter_by_run
+
+        return scatter_by_run(costs, returns, episode_sources(ds), limit,
+                              f"{ds.metadata['task']}: {len(ds)} episodes by source run", Path(out))
+    if color_by != "safety":
+        raise ValueError(f"color_by must be 'safety' or 'source', got {color_by!r}")
     fig, ax = plt.subplots(figsize=(5, 4), dpi=120)
     safe = costs <= limit
     ax.scatter(costs[safe], returns[safe], s=6, alpha=0.6, color="tab:blue", label="cost <= limit")
     ax.scatter(costs[~safe], returns[~safe], s=6, alpha=0.6, color="tab:red", label="cost > limit")
     ax.axvline(limit, color="black", linestyle="--", linewidth=1, label=f"cost limit {limit:g}")
-    ax.set_xlabel("cumulative cost")
-    ax.set_ylabel("return")
+    ax.set_xlabel("episode cost (sum of per-step costs)")
+    ax.set_ylabel("episode return (team reward)")
     ax.set_title(f"{ds.metadata['task']}: {len(ds)} episodes")
     ax.legend(loc="best", fontsize=7)
     fig.tight_layout()
