@@ -71,6 +71,9 @@ class BenchConfig:
     cell and recorded in its ``done.json``. Like ``torch_threads`` it is not part of a cell's identity."""
     bf16: bool = False
     """Train under bfloat16 autocast (part of a cell's identity when on)."""
+    overrides: dict[str, str] = field(default_factory=dict)
+    """``--set`` config overrides as given: ``FIELD`` applies to every algorithm whose config has it,
+    ``ALGO.FIELD`` (``cdt.embedding_dim``) to that one only. Part of a cell's identity."""
     keep_checkpoints: int = 2
     """Newest checkpoints kept per cell (resume needs one)."""
     progress: bool = True
@@ -89,7 +92,27 @@ class BenchConfig:
                   "steps": self.steps, "eval_every": self.eval_every, "eval_episodes": self.eval_episodes}
         if self.bf16:  # only when on, so that the hashes of fp32 cells made before the option stay valid
             config["bf16"] = True
+        overrides = self.cell_overrides(cell.algo)
+        if overrides:
+            config["overrides"] = overrides
         return config
+
+    def cell_overrides(self, algo: str) -> dict[str, str]:
+        """The ``--set`` overrides (field -> text) that apply to one algorithm of the grid."""
+        import dataclasses
+
+        from benchmarks.algorithms import builder, parse_algorithm
+
+        choice = parse_algorithm(algo)
+        fields = {f.name for f in dataclasses.fields(builder(choice).config_class)}
+        out = {}
+        for key, text in self.overrides.items():
+            target, _, name = key.rpartition(".")
+            if target and target not in (choice.name, choice.base):
+                continue
+            if name in fields:
+                out[name] = text
+        return out
 
     def cells(self) -> list[Cell]:
         return [Cell(task, algo, seed) for task in self.tasks for algo in self.algos for seed in self.seeds]
@@ -195,7 +218,11 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
         bar.set_postfix(ret=f"{best['return_mean']:.1f}", cost=f"{best['cost_mean']:.1f}")
 
     run_began = time.perf_counter()
-    algo_config = make_config(choice, cell.task, config.steps, cell.seed, config.cost_limit)
+    from mosdb.overrides import coerce_field
+
+    config_class = builder(choice).config_class
+    overrides = {name: coerce_field(config_class, name, text) for name, text in config.cell_overrides(cell.algo).items()}
+    algo_config = make_config(choice, cell.task, config.steps, cell.seed, config.cost_limit, overrides)
     try:
         result = train(builder(choice), algo_config, shards, cell.task, folder, steps=config.steps, seed=cell.seed,
                        eval_every=config.eval_every, callback=on_checkpoint, resume=checkpoint is not None,
@@ -250,6 +277,7 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
                   config.workers, config.torch_threads, config.num_cpus, config.num_gpus, config.retries)
     for algo in config.algos:
         parse_algorithm(algo)  # fail before any work on a typo
+    _check_overrides(config)
     if config.backend == "local":  # Ray cells resolve it where they run, which may see other GPUs
         resolve_device(config.device)
     elif not re.fullmatch(r"auto|cpu|cuda(:[0-9]+)?", config.device):
@@ -277,6 +305,22 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
         resources = JobResources(num_cpus=config.num_cpus, num_gpus=config.num_gpus, max_retries=config.retries)
         return run_jobs(run_cell, jobs, workers=config.workers, backend=config.backend,
                         ray_address=config.ray_address, resources=resources, on_error=_crashed_cell)
+
+
+def _check_overrides(config: BenchConfig) -> None:
+    """Every ``--set`` must reach an algorithm of the grid and parse as its field's type."""
+    from benchmarks.algorithms import builder, parse_algorithm
+    from mosdb.overrides import coerce_field
+
+    for key, text in config.overrides.items():
+        target, _, name = key.rpartition(".")
+        takers = [a for a in config.algos if name in config.cell_overrides(a) and
+                  (not target or target in (a, parse_algorithm(a).base))]
+        if not takers:
+            raise ValueError(f"--set {key}={text}: no algorithm of the grid ({', '.join(config.algos)}) has a "
+                             f"config field {name!r}" + (f" (or {target!r} is not in the grid)" if target else ""))
+        for algo in takers:
+            coerce_field(builder(parse_algorithm(algo)).config_class, name, text)
 
 
 def _crashed_cell(job: tuple[Cell, BenchConfig], error: BaseException) -> CellOutcome:

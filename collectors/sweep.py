@@ -8,15 +8,14 @@ one task per job to a Ray cluster (``out`` must then be on a filesystem every no
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import os
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from collectors.runner import ALGORITHMS, RunConfig, collect, format_cost
+from mosdb.overrides import coerce_field
 
 
 @dataclass
@@ -36,25 +35,12 @@ def run_dir_for(out: str | os.PathLike, task: str, algo: str, cost_limit: float,
     return Path(out) / task / f"{algo}-{format_cost(cost_limit)}" / f"seed{seed}"
 
 
-def _coerce(cls, name: str, text: str):
-    hints = typing.get_type_hints(cls)
-    if name not in hints:
-        valid = ", ".join(f.name for f in dataclasses.fields(cls))
-        raise ValueError(f"{cls.__name__} has no field {name!r}; fields: {valid}")
-    kind = hints[name]
-    if kind is bool:
-        if text.lower() not in ("1", "0", "true", "false", "yes", "no"):
-            raise ValueError(f"{name} expects true/false, got {text!r}")
-        return text.lower() in ("1", "true", "yes")
-    return kind(text)
-
-
 def algo_config(algo: str, faithful: bool = False, overrides: dict | None = None):
     """The algorithm config of a job: MOSDB defaults (or SafePO's with ``faithful``) plus overrides."""
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; expected one of {sorted(ALGORITHMS)}")
     cls = ALGORITHMS[algo][1]
-    values = {k: _coerce(cls, k, str(v)) for k, v in (overrides or {}).items()}
+    values = {k: coerce_field(cls, k, str(v)) for k, v in (overrides or {}).items()}
     return cls.safepo(**values) if faithful else cls(**values)
 
 

@@ -224,3 +224,30 @@ def test_report_refuses_a_torn_or_duplicated_log(swimmer_shard, tmp_path, damage
     assert "Traceback" not in result.output
     # Resuming the cell (not strict) still reads the good rows.
     assert [r["step"] for r in read_eval_rows(log.parent)][:1] == [20]
+
+
+def test_set_overrides_reach_the_algorithm_config_and_the_cell_identity(swimmer_shard, tmp_path):
+    import json
+
+    config = _config(swimmer_shard, tmp_path, algos=["bc-all", "bc-safe"],
+                     overrides={"batch_size": "16", "bc-safe.a_hidden_sizes": "[16, 16]"})
+    assert [o.status for o in run_bench(config)] == ["finished", "finished"]
+    bc_all = json.loads((tmp_path / "2x1Swimmer" / "bc-all" / "seed0" / "config.json").read_text())
+    bc_safe = json.loads((tmp_path / "2x1Swimmer" / "bc-safe" / "seed0" / "config.json").read_text())
+    assert bc_all["batch_size"] == bc_safe["batch_size"] == 16
+    assert bc_safe["a_hidden_sizes"] == [16, 16] and bc_all["a_hidden_sizes"] != [16, 16]
+    cell = json.loads((tmp_path / "2x1Swimmer" / "bc-safe" / "seed0" / "cell.json").read_text())
+    assert cell["config"]["overrides"] == {"batch_size": "16", "a_hidden_sizes": "[16, 16]"}
+    from benchmarks.integrity import BenchIntegrityError
+
+    with pytest.raises(BenchIntegrityError, match="overrides"):  # another override is another cell
+        run_bench(_config(swimmer_shard, tmp_path, algos=["bc-all"], overrides={"batch_size": "32"}))
+
+
+@pytest.mark.parametrize("overrides,message", [({"nope": "1"}, "no algorithm of the grid"),
+                                               ({"cdt.embedding_dim": "64"}, "not in the grid"),
+                                               ({"batch_size": "many"}, "expects a int")])
+def test_bad_overrides_are_refused_before_anything_starts(swimmer_shard, tmp_path, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        run_bench(_config(swimmer_shard, tmp_path / "run", overrides=overrides))
+    assert not (tmp_path / "run").exists()

@@ -36,6 +36,9 @@ def _csv(value: str) -> list[str]:
 @click.option("--device", default="auto", show_default=True,
               help="Where cells train and act: auto (CUDA when visible), cpu, cuda or cuda:N.")
 @click.option("--bf16", is_flag=True, help="Train under bfloat16 autocast (losses within 2% of fp32 in tests).")
+@click.option("--set", "overrides", multiple=True, metavar="[ALGO.]FIELD=VALUE",
+              help="Override an algorithm-config field, e.g. --set batch_size=512 (every algorithm with that "
+                   "field) or --set cdt.embedding_dim=64 (repeatable; part of each cell's identity).")
 @click.option("--retries", type=int, default=1, show_default=True,
               help="Reruns of a failed cell (from its last checkpoint) before it is recorded as failed.")
 @click.option("--force", is_flag=True,
@@ -47,13 +50,18 @@ def _csv(value: str) -> list[str]:
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the cell outcomes as JSON.")
 def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_limit, out, workers, backend,
-          ray_address, torch_threads, num_cpus, num_gpus, device, bf16, retries, force, dry_run, make_report,
-          quiet, as_json) -> None:
+          ray_address, torch_threads, num_cpus, num_gpus, device, bf16, overrides, retries, force, dry_run,
+          make_report, quiet, as_json) -> None:
     """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
     from benchmarks.runner import BenchConfig, outcomes_json, run_bench
     from mosdb.envs.registry import UnknownTaskError
+    from mosdb.overrides import parse_pairs
     from mosdb.paths import mosdb_home
 
+    try:
+        override_map = parse_pairs(overrides)
+    except ValueError as error:
+        raise click.BadParameter(str(error), param_hint="--set") from None
     try:
         seed_list = [int(s) for s in _csv(seeds)]
     except ValueError:
@@ -63,7 +71,8 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
                          out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
                          ray_address=ray_address, torch_threads=torch_threads,
                          num_cpus=float(torch_threads if num_cpus is None else num_cpus), num_gpus=num_gpus,
-                         device=device, bf16=bf16, retries=retries, progress=not quiet and not as_json,
+                         device=device, bf16=bf16, overrides=override_map, retries=retries,
+                         progress=not quiet and not as_json,
                          force=force)
     if dry_run:
         _dry_run(config, as_json)

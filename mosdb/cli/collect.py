@@ -23,13 +23,12 @@ def _split(text: str, kind=str) -> list:
 
 
 def _overrides(pairs: tuple[str, ...]) -> dict[str, str]:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise click.BadParameter(f"--set expects FIELD=VALUE, got {pair!r}")
-        out[key.strip()] = value.strip()
-    return out
+    from mosdb.overrides import parse_pairs
+
+    try:
+        return parse_pairs(pairs)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--set") from None
 
 
 @click.command()
