@@ -202,9 +202,13 @@ def test_ray_backend_without_ray_names_the_extra(tmp_path, monkeypatch):
 
 
 def test_ray_backend_runs_jobs(tmp_path):
-    pytest.importorskip("ray", reason="the Ray backend needs the ray extra: pip install 'mosdb[ray]'")
-    result = _cli(["collect", "--task", "2x1Swimmer", "--out", str(tmp_path), "--backend", "ray", "--json",
-                   *TINY_CLI])
+    ray = pytest.importorskip("ray", reason="the Ray backend needs the ray extra: pip install 'mosdb[ray]'")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        result = _cli(["collect", "--task", "2x1Swimmer", "--out", str(tmp_path), "--backend", "ray", "--json",
+                       *TINY_CLI])
+    finally:
+        ray.shutdown()
     assert result.exit_code == 0 and json.loads(result.output)[0]["shards"] == 1
 
 

@@ -206,3 +206,15 @@ def test_manifest_never_publishes_a_symlink_or_a_partial_file(shard, tmp_path):
     result = build_manifest(tmp_path / "mirror")
     [entry] = result.manifest.datasets
     assert [f.path.rsplit("/", 1)[1] for f in entry.files] == ["shard-000.h5"]
+
+
+def test_records_name_paths_under_mosdb_home_portably(tmp_path, monkeypatch):
+    from mosdb.paths import expand_path, portable_path
+
+    monkeypatch.setenv("MOSDB_HOME", str(tmp_path / "home"))
+    inside = tmp_path / "home" / "datasets" / "x.h5"
+    assert portable_path(inside) == "$MOSDB_HOME/datasets/x.h5"
+    assert expand_path(portable_path(inside)) == inside
+    assert portable_path(tmp_path / "elsewhere.h5") == str(tmp_path / "elsewhere.h5")
+    monkeypatch.setenv("MOSDB_HOME", str(tmp_path / "moved"))  # another machine: the record still resolves
+    assert expand_path("$MOSDB_HOME/datasets/x.h5") == tmp_path / "moved" / "datasets" / "x.h5"

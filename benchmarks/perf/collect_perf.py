@@ -14,7 +14,7 @@ chunks so that other work on the machine weighs on both alike:
   figures of an early iteration.
 
 SafePO as shipped ran MAPPO-L on 2x4Ant at ~460 env-steps/s on this machine (10 subprocess envs,
-end to end; ``/work/shared/reference/online_marl.md`` section 5.1).
+end to end; the project's reference notes (``shared/reference/online_marl.md``, beside the repository) section 5.1).
 """
 
 from __future__ import annotations

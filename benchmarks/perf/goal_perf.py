@@ -5,7 +5,7 @@ through the PettingZoo API (``env.step`` with action dicts, actor observations b
 path (``step_joint``, what the vector env calls) and the vector env with 10 copies. Rates are per
 second of this process's CPU time, best of ``--repeats`` rounds, so that other work on the machine
 skews them less. Safety-Gymnasium cannot be installed on Python 3.11: its rates are the ones measured
-on this kind of 2-core machine (``/work/shared/reference/env_notes.md``); the target is >= 3x them.
+on this kind of 2-core machine (the project's reference notes, ``shared/reference/env_notes.md``, beside the repository); the target is >= 3x them.
 """
 
 from __future__ import annotations

@@ -130,9 +130,11 @@ def config_from_dict(config_class: type, data: Mapping[str, Any]):
 
 
 def _dataset_paths(dataset_path) -> list[str]:
-    if isinstance(dataset_path, (str, os.PathLike)):
-        return [str(dataset_path)]
-    return [str(p) for p in dataset_path]
+    """The dataset's files as run.json records them: under MOSDB_HOME as ``$MOSDB_HOME/...``."""
+    from mosdb.paths import portable_path
+
+    paths = [dataset_path] if isinstance(dataset_path, (str, os.PathLike)) else list(dataset_path)
+    return [portable_path(p) for p in paths]
 
 
 def _prune(out_dir: Path, keep: int | None, current: Path) -> None:
@@ -289,7 +291,9 @@ def load_algorithm(algorithm: Callable[..., Any], run_dir: str | os.PathLike,
     if with_dataset:
         from mosdb.data import open_dataset
 
-        dataset = open_dataset(run["dataset"])
+        from mosdb.paths import expand_path
+
+        dataset = open_dataset([expand_path(p) for p in run["dataset"]])
     algo = algorithm(config, get_task(run["task"]), dataset)
     path = Path(checkpoint) if checkpoint is not None else latest_checkpoint(run_dir)
     if path is None:
