@@ -290,7 +290,6 @@ def load_algorithm(algorithm: Callable[..., Any], run_dir: str | os.PathLike,
     dataset = None
     if with_dataset:
         from mosdb.data import open_dataset
-
         from mosdb.paths import expand_path
 
         dataset = open_dataset([expand_path(p) for p in run["dataset"]])
