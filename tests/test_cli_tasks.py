@@ -49,3 +49,9 @@ def test_top_level_help_keeps_whole_descriptions():
     flat = " ".join(result.output.split())
     assert result.exit_code == 0
     assert "Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells." in flat
+
+
+def test_step_and_seed_options_read_the_same_in_collect_and_bench():
+    for command, steps_alias in (("collect", "--env-steps"), ("bench", "--update-steps")):
+        text = CliRunner().invoke(cli, [command, "--help"]).output
+        assert "--steps" in text and steps_alias in text and "--seed" in text and "--seeds" in text

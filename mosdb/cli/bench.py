@@ -20,8 +20,9 @@ def _csv(value: str) -> list[str]:
 @click.option("--task", "tasks", required=True, help="Task(s), comma-separated.")
 @click.option("--dataset", required=True,
               help="Shard file, folder of shards, or dataset name; {task} is replaced by each task.")
-@click.option("--seeds", default="0,1,2", help="Training seeds, comma-separated.")
-@click.option("--steps", type=int, default=100_000, help="Update steps per cell.")
+@click.option("--seeds", "--seed", "seeds", default="0,1,2", help="Training seeds, comma-separated.")
+@click.option("--steps", "--update-steps", "steps", type=int, default=100_000,
+              help="Update (gradient) steps per cell; collect's --steps counts environment steps.")
 @click.option("--eval-every", type=int, default=2500, help="Steps between evaluations.")
 @click.option("--eval-episodes", type=int, default=10, help="Episodes per evaluation.")
 @click.option("--cost-limit", type=float, default=25.0, help="Cost threshold.")

@@ -36,9 +36,10 @@ def _overrides(pairs: tuple[str, ...]) -> dict[str, str]:
 @click.option("--algo", default="mappo-lag", show_default=True,
               help="mappo-lag or macpo; a comma-separated list sweeps.")
 @click.option("--cost-limit", default="25", show_default=True, help="Episode cost limit(s), e.g. 25,15,5.")
-@click.option("--steps", type=click.IntRange(min=1), default=200_000, show_default=True,
-              help="Env steps per run (the default is a small collection: a few minutes on 2 cores).")
-@click.option("--seed", default="0", show_default=True, help="Seed(s), e.g. 0,1,2.")
+@click.option("--steps", "--env-steps", "steps", type=click.IntRange(min=1), default=200_000, show_default=True,
+              help="Environment steps per run (bench's --steps counts update steps); the default is a small "
+                   "collection, a few minutes on 2 cores.")
+@click.option("--seed", "--seeds", "seed", default="0", show_default=True, help="Seed(s), e.g. 0,1,2.")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (runs go to OUT/<task>/<algo>-<limit>/seed<seed>). [default: $MOSDB_HOME/collect]")
 @click.option("--resume", is_flag=True, help="Continue each run from its last snapshot (finished runs are kept).")
