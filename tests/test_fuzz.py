@@ -1,7 +1,7 @@
 """Fuzz: every reading command on seeded corruptions of a real shard.
 
-Each case corrupts a valid shard one way (random byte flips, a zeroed range, a truncation, or an edited
-attribute or dataset), then runs verify, info, filter, export, plot and manifest on it. Every command
+Each case corrupts a valid shard one way (random byte flips, a zeroed range, a truncation, an edited
+attribute or dataset, or a huge episode length in the index), then runs verify, info, filter, export, plot and manifest on it. Every command
 must end with exit code 0, 1 or 2 and no traceback, and a file it writes under its final name must pass
 verify. The cases run in a child process, so that a crash inside the HDF5 library fails the test
 (naming the case) instead of killing pytest. A few cases run by default; many under ``-m slow``.
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-KINDS = ("flips", "zeros", "truncate", "attribute", "dataset")
+KINDS = ("flips", "zeros", "truncate", "attribute", "dataset", "index")
 
 
 def corrupt(source: Path, target: Path, seed: int) -> str:
@@ -43,7 +43,9 @@ def corrupt(source: Path, target: Path, seed: int) -> str:
         shutil.copy(source, target)
         with h5py.File(target, "r+") as f:
             episode = f["episodes"][sorted(f["episodes"])[int(rng.integers(0, len(f["episodes"])))]]
-            if kind == "attribute":
+            if kind == "index":  # a length readers would allocate by: 1e11 steps
+                f["index"]["length"][int(rng.integers(0, len(f["index"]["length"])))] = 10**11
+            elif kind == "attribute":
                 key = ["num_episodes", "num_steps", "cost_limit", "team_signal", "state_dim", "task"][seed % 6]
                 f.attrs[key] = [np.nan, "x" * 10, 10**11, -1, b"\xff"][int(rng.integers(0, 5))]
             else:

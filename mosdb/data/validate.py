@@ -120,6 +120,17 @@ def _is_limit(value) -> bool:
     return bool(np.isfinite(number)) and number >= 0
 
 
+def _check_index_lengths(f, meta: dict, problems: _Problems) -> None:
+    """The episode lengths readers allocate by (cheap: one small dataset): (E,), each >= 1, summing
+    to num_steps."""
+    if INDEX_GROUP not in f or "length" not in f[INDEX_GROUP]:
+        return
+    lengths = np.asarray(f[INDEX_GROUP]["length"][()])
+    episodes, steps = int(float(meta["num_episodes"])), int(float(meta["num_steps"]))
+    if lengths.shape != (episodes,) or lengths.size and (lengths.min() < 1 or int(lengths.sum()) != steps):
+        problems.add(f"/{INDEX_GROUP}/length must hold {episodes} lengths >= 1 summing to num_steps {steps}")
+
+
 def root_problems(path: str | os.PathLike) -> list[str]:
     """What is wrong with a shard's root attributes alone (cheap: no episode is read); empty when fine."""
     path = Path(path)
@@ -133,7 +144,10 @@ def root_problems(path: str | os.PathLike) -> list[str]:
             meta = root_metadata(f.attrs)
             check_header(path, meta)
             with reading(path, "malformed root attributes"):
-                _check_root(meta, problems)
+                layout = _check_root(meta, problems)
+            if layout is not None and not problems:
+                with reading(path, f"/{INDEX_GROUP}/length"):
+                    _check_index_lengths(f, meta, problems)
     except _TooMany:
         pass
     except ShardError as exc:
