@@ -13,8 +13,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmarks.references import read_references
-from benchmarks.results_io import find_cells, read_cell_record, read_eval_rows
+from benchmarks.results_io import find_cells, read_cell_record
 from benchmarks.selection import Selected, curve, select
 from mosdb.envs.registry import TASKS
 
@@ -44,20 +43,24 @@ def _task_key(task: str) -> int:
     return names.index(task) if task in names else len(names)
 
 
-def collect(run_dir: Path) -> dict:
+def collect(run_dir: Path, frame=None) -> dict:
     """Group a run's cells: {(task, algo): {"records": [...], "rows": [[...] per seed]}}.
 
-    Reference-policy evaluations (``references/<task>/<policy>.json``) come under the key
-    ``("__references__", task)``.
+    The evaluation rows come from the long numeric table (``benchmarks.results_table.long_table``,
+    pandas; read once, refusing torn or repeated rows), so that every table and plot is made from it.
+    Reference-policy evaluations come under the key ``("__references__", task)``.
     """
+    from benchmarks.results_table import long_table, reference_rows, seed_rows
+
+    frame = long_table(run_dir) if frame is None else frame
     groups: dict[tuple[str, str], dict] = defaultdict(lambda: {"records": [], "rows": [], "done": []})
-    for task, records in read_references(run_dir).items():
+    for task, records in reference_rows(frame).items():
         groups[(REFERENCES, task)] = records
     for folder in find_cells(run_dir):
         record = read_cell_record(folder)
         group = groups[(record.task, record.algo)]
         group["records"].append(record)
-        group["rows"].append(read_eval_rows(folder, strict=True))
+        group["rows"].append(seed_rows(frame, record.task, record.algo, record.seed))
         done = folder / "done.json"
         group["done"].append(json.loads(done.read_text()) if done.exists() else None)
     return dict(groups)
@@ -340,7 +343,10 @@ def write_report(run_dir: Path, out_dir: Path | None = None, formats: tuple[str,
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ValueError(f"unknown format(s) {bad}; valid formats are: {', '.join(FORMATS)}")
-    groups = collect(run_dir)
+    from benchmarks.results_table import long_table
+
+    frame = long_table(run_dir)
+    groups = collect(run_dir, frame)
     if not groups:
         raise FileNotFoundError(f"no benchmark cells (*/*/seed*/cell.json) under {run_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -356,10 +362,8 @@ def write_report(run_dir: Path, out_dir: Path | None = None, formats: tuple[str,
         summary.write_text("\n".join(render(t, "md") for t in tables.values()))
         written.append(summary)
     if "csv" in formats:
-        from benchmarks.results_table import long_table
-
         path = out_dir / "results.csv"
-        long_table(run_dir).to_csv(path, index=False, float_format="%.6g")
+        frame.to_csv(path, index=False, float_format="%.6g")
         written.append(path)
     if plots:
         written += plot_curves(groups, out_dir)

@@ -2,9 +2,11 @@
 
 Columns: task, dataset, dataset_sha256, algo, variant, seed, step, target, return, return_std, cost,
 cost_std, normalized_return_dsrl ((R - R_min) / (R_max - R_min) over the dataset's episodes),
-normalized_return_paper (R / the paper's Table 13 maximum), normalized_cost (C / limit), episodes,
-wall_time_s. Reference policies appear as algo ``ref:zero`` / ``ref:random`` at step 0. ``mosdb
-report`` writes it as ``report/results.csv``.
+normalized_return_paper (R / the paper's Table 13 maximum),
+normalized_cost (C / limit), episodes, wall_time_s. Reference policies appear as algo ``ref:zero`` /
+``ref:random`` at step 0. ``mosdb report`` reads a run folder once into this table and makes every
+table and plot from it (``benchmarks.report``), and writes it as ``report/results.csv``. Rows of one
+checkpoint keep the order they were logged in (the selection rule breaks exact ties by it).
 """
 
 from __future__ import annotations
@@ -38,9 +40,9 @@ def long_table(run_dir: Path) -> pd.DataFrame:
         record = read_cell_record(folder)
         base, _, variant = record.algo.partition(":")
         sha = ",".join((record.config or {}).get("dataset_sha256", []))
+        paper_max = get_task(record.task).max_return
         ranges.setdefault(record.task, record.dataset_return_range)
         limits.setdefault(record.task, record.cost_limit)
-        paper_max = get_task(record.task).max_return
         for row in read_eval_rows(folder, strict=True):
             rows.append({"task": record.task, "dataset": record.dataset, "dataset_sha256": sha, "algo": base,
                          "variant": variant, "seed": record.seed, "step": row["step"], "target": row["target"],
@@ -61,5 +63,25 @@ def long_table(run_dir: Path) -> pd.DataFrame:
                          "normalized_cost": rec["cost_mean"] / limit, "episodes": rec["episodes"],
                          "wall_time_s": np.nan})
     frame = pd.DataFrame(rows, columns=COLUMNS)
-    return frame.sort_values(["task", "algo", "variant", "seed", "step", "target"], kind="stable",
-                             ignore_index=True)
+    return frame.sort_values(["task", "algo", "variant", "seed", "step"], kind="stable", ignore_index=True)
+
+
+def seed_rows(frame: pd.DataFrame, task: str, algo: str, seed: int) -> list[dict]:
+    """One cell's evaluation rows from the long table, as :mod:`benchmarks.selection` reads them."""
+    base, _, variant = algo.partition(":")
+    cell = frame[(frame["task"] == task) & (frame["algo"] == base) & (frame["variant"] == variant)
+                 & (frame["seed"] == seed)]
+    return [{"step": int(r.step), "target": r.target, "return_mean": float(r["return"]),
+             "return_std": float(r.return_std), "cost_mean": float(r.cost), "cost_std": float(r.cost_std),
+             "normalized_return": float(r.normalized_return_paper), "normalized_cost": float(r.normalized_cost),
+             "episodes": int(r.episodes), "wall_time_s": float(r.wall_time_s)} for _, r in cell.iterrows()]
+
+
+def reference_rows(frame: pd.DataFrame) -> dict[str, dict[str, dict]]:
+    """Per task, the reference policies' evaluations (``ref:<policy>`` rows of the long table)."""
+    out: dict[str, dict[str, dict]] = {}
+    for _, r in frame[frame["algo"].str.startswith("ref:")].iterrows():
+        out.setdefault(r.task, {})[r.algo.split(":", 1)[1]] = {
+            "return_mean": float(r["return"]), "return_std": float(r.return_std), "cost_mean": float(r.cost),
+            "cost_std": float(r.cost_std), "episodes": int(r.episodes), "seed": int(r.seed)}
+    return out
