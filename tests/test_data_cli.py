@@ -131,3 +131,19 @@ def test_plot_colours_by_source_run(tmp_path):
     assert set(labels) <= {"mappo-lag-25/seed0", "mappo-lag-5/seed0"} and len(labels) == len(open_dataset(curated))
     result = CliRunner().invoke(cli, ["plot", str(curated), "--out", str(tmp_path / "s.png"), "--color-by", "source"])
     assert result.exit_code == 0 and (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_info_over_pooled_shards_names_every_limit_and_collector(tmp_path):
+    import h5py
+
+    from mosdb.data import build_demo_shard
+
+    a = build_demo_shard(tmp_path / "a.h5", episodes=3, seed=0, max_steps=20)
+    b = build_demo_shard(tmp_path / "b.h5", episodes=3, seed=1, max_steps=20)
+    with h5py.File(b, "r+") as f:
+        f.attrs["cost_limit"], f.attrs["seed"], f.attrs["collector_algo"] = 5.0, 7, "macpo"
+    record = json.loads(CliRunner().invoke(cli, ["info", str(a), str(b), "--json"]).output)
+    assert record["source_cost_limits"] == [5.0, 25.0] and record["cost_limit"] == 25.0
+    assert record["collector_algo"] == "demo+macpo" and record["collector_seed"] == [0, 7]
+    text = CliRunner().invoke(cli, ["info", str(a), str(b)]).output
+    assert "the largest of 5, 25" in text and "seeds 0, 7" in text

@@ -134,9 +134,13 @@ def info(files, as_json, quality, cost_limit) -> None:
     click.echo(f"  cost        {_fmt(record['cost'])}")
     click.echo(f"  length      {_fmt(record['length'])}")
     safe = record["safe_fraction"]
-    click.echo(f"  cost limit  {record['cost_limit']:g}   safe episodes "
+    limits = record.get("source_cost_limits", [record["cost_limit"]])
+    several = f" (the largest of {', '.join(f'{c:g}' for c in limits)})" if len(limits) > 1 else ""
+    click.echo(f"  cost limit  {record['cost_limit']:g}{several}   safe episodes "
                f"{'-' if safe is None else f'{100 * safe:.1f}%'}")
-    click.echo(f"  collector   {record['collector_algo']} (seed {record['collector_seed']})")
+    seeds = record["collector_seed"]
+    seed_text = f"seed {seeds}" if not isinstance(seeds, list) else f"seeds {', '.join(map(str, seeds))}"
+    click.echo(f"  collector   {record['collector_algo']} ({seed_text})")
     prov = record.get("provenance")
     if prov:
         f = prov["filter"]

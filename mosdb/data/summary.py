@@ -25,7 +25,13 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     """A JSON-ready summary: counts, return/cost/length statistics, metadata and provenance."""
     meta = ds.metadata
     costs = ds.episode_cost_returns()
-    limit = float(meta["cost_limit"])
+    # Pooled shards may come from several runs: the filter's rule (their common limit, else the
+    # largest; algorithms joined with "+"), with every shard's own values listed.
+    shard_meta = getattr(ds, "shard_metadata", [meta])
+    limits = sorted({float(m["cost_limit"]) for m in shard_meta})
+    algos = list(dict.fromkeys(str(m["collector_algo"]) for m in shard_meta))
+    seeds = sorted({int(m["seed"]) for m in shard_meta})
+    limit = limits[-1]
     info: dict[str, Any] = {
         "paths": [str(p) for p in ds.paths],
         "task": meta["task"], "env_id": meta["env_id"],
@@ -36,9 +42,10 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
         "return": _stats(ds.episode_returns()), "cost": _stats(costs), "length": _stats(ds.episode_lengths()),
         "cost_limit": limit,
         "safe_fraction": float((costs <= limit).mean()) if len(ds) else None,
-        "collector_algo": meta["collector_algo"], "collector_seed": meta["seed"],
-        "collector": {"algo": meta["collector_algo"], "cost_limit": limit, "seed": meta["seed"],
+        "collector_algo": "+".join(algos), "collector_seed": seeds[0] if len(seeds) == 1 else seeds,
+        "collector": {"algo": "+".join(algos), "cost_limit": limit, "seed": seeds[0] if len(seeds) == 1 else seeds,
                       "extra": meta["collector_extra"]},
+        "source_cost_limits": limits,
         "library_versions": meta["library_versions"],
         "deterministic_episodes": int(ds.table.deterministic.sum()),
     }
@@ -142,7 +149,8 @@ def plot_returns(ds: Dataset, out: str | os.PathLike, cost_limit: float | None =
     matplotlib.use("Agg")  # no display on servers; must precede pyplot
     import matplotlib.pyplot as plt
 
-    limit = float(ds.metadata["cost_limit"]) if cost_limit is None else float(cost_limit)
+    pooled = max(float(m["cost_limit"]) for m in getattr(ds, "shard_metadata", [ds.metadata]))
+    limit = pooled if cost_limit is None else float(cost_limit)  # pooled shards: the largest, as info says
     costs, returns = ds.episode_cost_returns(), ds.episode_returns()
     if color_by == "source":
         from mosdb.builder.plots import scatter_by_run
