@@ -1,6 +1,6 @@
 """ms per training step of CDT and MOSDT on a device, at batch 64 and 2048, beside the paper's Table 5.
 
-    python -m benchmarks.perf.gpu_perf --device cuda            # on a GPU: about 2-3 minutes
+    python -m benchmarks.perf.gpu_perf --device cuda            # sized for a few minutes on a GPU (not yet run on one)
     python -m benchmarks.perf.gpu_perf --device cpu --steps 3   # the same code path on the CPU
 
 Data: a real shard per task (``build_demo_shard``: the scripted policy in the MuJoCo env). Batches are
