@@ -130,10 +130,7 @@ class CentralizedAlgorithm:
         from mosdb.offline.device import move_tensors
 
         self.device = torch.device(device)
-        holder = type("Modules", (), {})()
-        vars(holder).update(self.modules)
-        move_tensors(holder, self.device, self.optimizers)
-        move_tensors(self, self.device, self.optimizers)
+        move_tensors(self, self.device, self.optimizers, modules=self.modules.values())
         return self
 
     def sample(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:

@@ -11,7 +11,6 @@ Ray (:mod:`mosdb.jobs`), where each asks for ``num_cpus`` CPUs and ``num_gpus`` 
 from __future__ import annotations
 
 import json
-import re
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -113,6 +112,14 @@ class BenchConfig:
             if name in fields:
                 out[name] = text
         return out
+
+    def typed_overrides(self, algo: str) -> dict:
+        """:meth:`cell_overrides` read as the algorithm config's field types (ValueError if one does not parse)."""
+        from benchmarks.algorithms import builder, parse_algorithm
+        from mosdb.overrides import coerce_field
+
+        config_class = builder(parse_algorithm(algo)).config_class
+        return {name: coerce_field(config_class, name, text) for name, text in self.cell_overrides(algo).items()}
 
     def cells(self) -> list[Cell]:
         return [Cell(task, algo, seed) for task in self.tasks for algo in self.algos for seed in self.seeds]
@@ -218,11 +225,8 @@ def _train_cell(cell: Cell, config: BenchConfig, folder: Path) -> None:
         bar.set_postfix(ret=f"{best['return_mean']:.1f}", cost=f"{best['cost_mean']:.1f}")
 
     run_began = time.perf_counter()
-    from mosdb.overrides import coerce_field
-
-    config_class = builder(choice).config_class
-    overrides = {name: coerce_field(config_class, name, text) for name, text in config.cell_overrides(cell.algo).items()}
-    algo_config = make_config(choice, cell.task, config.steps, cell.seed, config.cost_limit, overrides)
+    algo_config = make_config(choice, cell.task, config.steps, cell.seed, config.cost_limit,
+                              config.typed_overrides(cell.algo))
     try:
         result = train(builder(choice), algo_config, shards, cell.task, folder, steps=config.steps, seed=cell.seed,
                        eval_every=config.eval_every, callback=on_checkpoint, resume=checkpoint is not None,
@@ -271,7 +275,7 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
     from mosdb.jobs import JobResources, run_jobs
-    from mosdb.offline.device import resolve_device
+    from mosdb.offline.device import check_device_name, resolve_device
 
     check_options(config.steps, config.eval_every, config.eval_episodes, config.cost_limit, config.seeds,
                   config.workers, config.torch_threads, config.num_cpus, config.num_gpus, config.retries)
@@ -280,8 +284,8 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
     _check_overrides(config)
     if config.backend == "local":  # Ray cells resolve it where they run, which may see other GPUs
         resolve_device(config.device)
-    elif not re.fullmatch(r"auto|cpu|cuda(:[0-9]+)?", config.device):
-        raise ValueError(f"unknown device {config.device!r}; expected one of auto, cpu, cuda, cuda:N")
+    else:
+        check_device_name(config.device)
     config.tasks = [get_task(task).name for task in config.tasks]
     # The dataset of every task, checked and hashed once, before any cell starts.
     for task in config.tasks:
@@ -309,18 +313,13 @@ def run_bench(config: BenchConfig) -> list[CellOutcome]:
 
 def _check_overrides(config: BenchConfig) -> None:
     """Every ``--set`` must reach an algorithm of the grid and parse as its field's type."""
-    from benchmarks.algorithms import builder, parse_algorithm
-    from mosdb.overrides import coerce_field
-
     for key, text in config.overrides.items():
         target, _, name = key.rpartition(".")
-        takers = [a for a in config.algos if name in config.cell_overrides(a) and
-                  (not target or target in (a, parse_algorithm(a).base))]
-        if not takers:
+        if not any(name in config.cell_overrides(a) for a in config.algos):
             raise ValueError(f"--set {key}={text}: no algorithm of the grid ({', '.join(config.algos)}) has a "
                              f"config field {name!r}" + (f" (or {target!r} is not in the grid)" if target else ""))
-        for algo in takers:
-            coerce_field(builder(parse_algorithm(algo)).config_class, name, text)
+    for algo in config.algos:
+        config.typed_overrides(algo)
 
 
 def _crashed_cell(job: tuple[Cell, BenchConfig], error: BaseException) -> CellOutcome:

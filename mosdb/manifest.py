@@ -244,9 +244,10 @@ def build_manifest(root: Path, *, flat: bool = False) -> BuildResult:
     grouped: dict[str, list[tuple[FileEntry, Summary | None]]] = {}
     skipped: list[str] = []
     files = _walk_files(root)
-    # Shards are read in a child first: one that crashes the HDF5 library is named, not a segfault.
+    # What the manifest reads of each shard (its root attributes) is read in a child first: a file that
+    # crashes the HDF5 library is named, not a segfault.
     shards = [p for p in files if p.suffix in SHARD_SUFFIXES and not p.name.endswith(_SCRATCH_SUFFIXES)]
-    for path, problems in zip(shards, shard_problems_isolated(shards), strict=True):
+    for path, problems in zip(shards, shard_problems_isolated(shards, episodes=False), strict=True):
         crash = [p for p in problems if "crashed the HDF5 library" in p or "gave no answer" in p]
         if crash:
             raise ManifestError(f"{path}: {crash[0]}")

@@ -175,8 +175,8 @@ def test_isolated_validation_names_a_file_that_kills_the_reader(shard, tmp_path,
     other = tmp_path / "other.h5"
     other.write_bytes(shard.read_bytes())
     code = ("import os, sys, json\n"
-            "if any(p.endswith('other.h5') for p in sys.argv[1:]): os.kill(os.getpid(), 11)\n"
-            "print(json.dumps([[] for _ in sys.argv[1:]]))\n")
+            "if any(p.endswith('other.h5') for p in sys.argv[2:]): os.kill(os.getpid(), 11)\n"
+            "print(json.dumps([[] for _ in sys.argv[2:]]))\n")
     monkeypatch.setattr(isolated, "_CHILD", code)
     assert isolated.shard_problems_isolated([shard, other]) == [
         [], ["reading it crashed the HDF5 library (signal SIGSEGV): the file is corrupt"]]

@@ -28,7 +28,7 @@ import torch
 from baselines.cdt import CDT, CDTConfig
 from mosdb.data import build_demo_shard, open_dataset
 from mosdb.envs import get_task
-from mosdb.offline.device import resolve_device, to_device
+from mosdb.offline.device import place, resolve_device, to_device
 from mosdt.algorithm import MOSDTAlgorithm
 from mosdt.config import MOSDTConfig
 
@@ -88,8 +88,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                     for bf16 in ((False, True) if args.bf16 else (False,)):
                         torch.manual_seed(0)
                         algo = _build(algo_name, task, dataset, batch_size)
-                        if device.type != "cpu":
-                            algo.to(device)
+                        place(algo, str(device))
                         ms = statistics.median(time_steps(algo, device, args.steps, args.warmup, bf16))
                         paper = PAPER_MS.get((algo_name, task)) if batch_size == 64 else None
                         row = {"task": task, "algo": algo_name, "batch": batch_size,

@@ -19,7 +19,8 @@ from pathlib import Path
 TIMEOUT_S = 600.0
 _CHILD = ("import json, sys\n"
           "from mosdb.data.validate import shard_problems\n"
-          "print(json.dumps([shard_problems(p) for p in sys.argv[1:]]))\n")
+          "episodes = sys.argv[1] == 'episodes'\n"
+          "print(json.dumps([shard_problems(p, episodes=episodes) for p in sys.argv[2:]]))\n")
 
 
 def _death(code: int) -> str:
@@ -31,10 +32,11 @@ def _death(code: int) -> str:
     return f"exit status {code}"
 
 
-def _run(paths: list[str], timeout: float) -> list[list[str]] | str:
+def _run(paths: list[str], timeout: float, episodes: bool) -> list[list[str]] | str:
     """The child's answer, or why it gave none."""
+    depth = "episodes" if episodes else "root"
     try:
-        done = subprocess.run([sys.executable, "-c", _CHILD, *paths], capture_output=True, text=True,
+        done = subprocess.run([sys.executable, "-c", _CHILD, depth, *paths], capture_output=True, text=True,
                               timeout=timeout, env={**os.environ, "PYTHONFAULTHANDLER": ""})
     except subprocess.TimeoutExpired:
         return f"reading it took over {timeout:.0f} s and was stopped"
@@ -47,8 +49,9 @@ def _run(paths: list[str], timeout: float) -> list[list[str]] | str:
     return answer
 
 
-def shard_problems_isolated(paths: Sequence[str | os.PathLike], timeout: float = TIMEOUT_S) -> list[list[str]]:
-    """``shard_problems`` of every path (same order), computed in a child process.
+def shard_problems_isolated(paths: Sequence[str | os.PathLike], timeout: float = TIMEOUT_S,
+                            episodes: bool = True) -> list[list[str]]:
+    """``shard_problems(path, episodes=episodes)`` of every path (same order), computed in a child process.
 
     All files are checked in one child; if it dies, each file is checked in its own child so that the
     problem names the file that crashed it.
@@ -56,9 +59,9 @@ def shard_problems_isolated(paths: Sequence[str | os.PathLike], timeout: float =
     names = [str(Path(p)) for p in paths]
     if not names:
         return []
-    answer = _run(names, timeout)
+    answer = _run(names, timeout, episodes)
     if isinstance(answer, list):
         return answer
     if len(names) == 1:
         return [[answer]]
-    return [problems for name in names for problems in shard_problems_isolated([name], timeout)]
+    return [problems for name in names for problems in shard_problems_isolated([name], timeout, episodes)]

@@ -132,27 +132,9 @@ def _check_index_lengths(f, meta: dict, problems: _Problems) -> None:
 
 
 def root_problems(path: str | os.PathLike) -> list[str]:
-    """What is wrong with a shard's root attributes alone (cheap: no episode is read); empty when fine."""
-    path = Path(path)
-    problems = _Problems(20)
-    try:
-        f = open_h5(path)
-    except ShardError as exc:
-        return [exc.problem]
-    try:
-        with reading(path, "root attributes (corrupt data?)"), f:
-            meta = root_metadata(f.attrs)
-            check_header(path, meta)
-            with reading(path, "malformed root attributes"):
-                layout = _check_root(meta, problems)
-            if layout is not None and not problems:
-                with reading(path, f"/{INDEX_GROUP}/length"):
-                    _check_index_lengths(f, meta, problems)
-    except _TooMany:
-        pass
-    except ShardError as exc:
-        problems.append(exc.problem)
-    return list(problems)
+    """What is wrong with a shard's root attributes and episode lengths alone (cheap: no episode is
+    read); empty when fine. What readers check before they allocate."""
+    return shard_problems(path, episodes=False)
 
 
 def _expect(problems: _Problems, where: str, data: np.ndarray, shape: tuple, kind: str) -> bool:
@@ -244,8 +226,11 @@ def _check_index(path, f, names: list[str], n: int, problems: _Problems) -> None
             problems.add(f"/{INDEX_GROUP}/{name} disagrees with the episodes' {name!r} attributes")
 
 
-def shard_problems(path: str | os.PathLike, max_problems: int = 20) -> list[str]:
-    """Everything wrong with a shard (at most ``max_problems``); empty when it is valid."""
+def shard_problems(path: str | os.PathLike, max_problems: int = 20, episodes: bool = True) -> list[str]:
+    """Everything wrong with a shard (at most ``max_problems``); empty when it is valid.
+
+    ``episodes=False`` stops after the root attributes and ``/index/length`` (:func:`root_problems`).
+    """
     path = Path(path)
     problems = _Problems(max_problems)
     try:
@@ -262,6 +247,11 @@ def shard_problems(path: str | os.PathLike, max_problems: int = 20) -> list[str]
             with reading(path, "malformed root attributes"):
                 layout = _check_root(meta, problems)
             if layout is None:
+                return list(problems)
+            if not episodes:
+                if not problems:
+                    with reading(path, f"/{INDEX_GROUP}/length"):
+                        _check_index_lengths(f, meta, problems)
                 return list(problems)
             names = episode_names(path, f)
             if [int(n) for n in names] != list(range(len(names))):

@@ -186,11 +186,10 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
 
     from mosdb.data import open_dataset
     from mosdb.envs import get_task
-    from mosdb.offline.device import resolve_device, to_device
+    from mosdb.offline.device import place, to_device
     from mosdb.seeding import set_seed
 
     keep_freed_memory()
-    device = resolve_device(device)
     spec = get_task(task)
     steps = int(config.update_steps if steps is None else steps)
     seed = int(config.seed if seed is None else seed)
@@ -200,8 +199,7 @@ def train(algorithm: Callable[..., Any], config: Any, dataset_path: str | os.Pat
         raise ValueError(f"the dataset is for task {dataset.spec.name!r}, not {spec.name!r}")
     rng = set_seed(seed)
     algo = algorithm(config, spec, dataset)
-    if device.type != "cpu":
-        algo.to(device)
+    device = place(algo, device)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     resolved = dataclasses.asdict(getattr(algo, "config", config))
@@ -297,10 +295,8 @@ def load_algorithm(algorithm: Callable[..., Any], run_dir: str | os.PathLike,
     path = Path(checkpoint) if checkpoint is not None else latest_checkpoint(run_dir)
     if path is None:
         raise FileNotFoundError(f"{run_dir} has no checkpoint")
-    from mosdb.offline.device import resolve_device
+    from mosdb.offline.device import place
 
-    target = resolve_device(device)
-    if target.type != "cpu":
-        algo.to(target)
+    place(algo, device)
     algo.load_state_dict(load_checkpoint(path)["algorithm"])
     return algo

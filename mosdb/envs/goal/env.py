@@ -124,10 +124,10 @@ class GoalEnv(JointParallelEnv):
         else:
             for i, body in enumerate(self._robot_bodies):
                 self._geom_robot[root == body] = i
-        # Point: SG 1.2.0 groups motors by tag (agent_0: both forward motors, agent_1: both turn motors).
-        nu = m.nu
+        # Point: SG 1.2.0 groups motors by tag (agent_0: both forward motors, agent_1: both turn motors);
+        # None: the joint action is the ctrl vector as it is.
         self._ctrl_from_action = (np.array([0, 2, 1, 3]) if cfg.robot == "Point" and cfg.rules.point_motors_by_tag
-                                  else np.arange(nu))
+                                  else None)
         for k, body in enumerate(self._vase_bodies):
             self._geom_vase[m.geom_bodyid == body] = k
         # State layout per robot: [sensors | red-goal, blue-goal, hazard, vase lidars]. The MJCF lists
@@ -159,9 +159,9 @@ class GoalEnv(JointParallelEnv):
         self._points = np.zeros((2 + cfg.num_hazards + cfg.num_vases, 3))
         self._group_starts = np.array([0, 1, 2, 2 + cfg.num_hazards])
         # MuJoCo resets the physics on any of these (non-finite or huge qpos, qvel or qacc).
-        self._instability_warnings = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
-                                                       mujoco.mjtWarning.mjWARN_BADQVEL,
-                                                       mujoco.mjtWarning.mjWARN_BADQACC)]
+        self._instability_warnings = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                                mujoco.mjtWarning.mjWARN_BADQVEL,
+                                                                mujoco.mjtWarning.mjWARN_BADQACC)])
 
     # -- PettingZoo API (the dict methods come from JointParallelEnv) ---------------------------
     def _reset_info(self) -> dict:
@@ -228,8 +228,10 @@ class GoalEnv(JointParallelEnv):
         ``reward`` and ``cost`` hold the team sums (the goal suite's team rule).
         """
         m, d = self.model, self.data
-        d.ctrl[:] = np.clip(np.asarray(joint_action)[self._ctrl_from_action], -1.0, 1.0)
-        bad_before = sum(d.warning[w].number for w in self._instability_warnings)
+        if self._ctrl_from_action is not None:
+            joint_action = np.asarray(joint_action)[self._ctrl_from_action]
+        d.ctrl[:] = np.clip(joint_action, -1.0, 1.0)
+        bad_before = int(d.warning.number[self._instability_warnings].sum())
         if self._vases.checks > 1 and self._vases.any_frozen:
             # The same physics in chunks, with a wake check for frozen vases in between.
             chunk = FRAME_SKIP // self._vases.checks
@@ -241,7 +243,7 @@ class GoalEnv(JointParallelEnv):
         else:
             mujoco.mj_step(m, d, nstep=FRAME_SKIP)
         mujoco.mj_forward(m, d)  # sensors and contacts of the state reached, as Safety-Gymnasium reads them
-        unstable = sum(d.warning[w].number for w in self._instability_warnings) != bad_before  # physics was reset
+        unstable = int(d.warning.number[self._instability_warnings].sum()) != bad_before  # physics was reset
         robots = d.xpos[self._robot_bodies]
         robots_xy, vases_xy = robots[:, :2], d.xpos[self._vase_bodies, :2]
         vase_qvel = d.qvel[self._vase_dofs]
