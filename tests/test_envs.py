@@ -195,3 +195,21 @@ def test_vector_rejects_wrong_action_shape():
     vec.reset()
     with pytest.raises(ValueError, match="expected"):
         vec.step(np.zeros((3, 2, 1)))
+
+
+def test_building_a_halfcheetah_env_prints_no_settotalmass_warning(capfd):
+    # gymnasium's v4 HalfCheetah model sets `settotalmass`, which MuJoCo 3.3+ warns about from C.
+    env = make_env("2x3HalfCheetah")
+    env.reset(seed=0)
+    assert "settotalmass" not in capfd.readouterr().err
+
+
+def test_the_settotalmass_filter_passes_other_stderr_output_on(capfd):
+    import os
+
+    from mosdb.envs.velocity import _without_settotalmass_warning
+
+    with _without_settotalmass_warning():
+        os.write(2, b"WARNING: compiler attribute 'settotalmass' is deprecated and will be removed\n\n")
+        os.write(2, b"something else\n")
+    assert capfd.readouterr().err == "something else\n"

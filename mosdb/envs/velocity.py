@@ -10,6 +10,9 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
+import sys
+import tempfile
 import warnings
 
 import gymnasium
@@ -73,6 +76,41 @@ def normalize_free_quaternions(model: mujoco.MjModel, data: mujoco.MjData) -> bo
     return changed
 
 
+_SETTOTALMASS_WARNING = b"WARNING: compiler attribute 'settotalmass' is deprecated"
+
+
+@contextlib.contextmanager
+def _without_settotalmass_warning():
+    """Drop MuJoCo's deprecation warning for ``settotalmass`` from stderr, passing on anything else.
+
+    MuJoCo 3.3+ prints it from C (so ``redirect_stderr`` misses it) whenever a model that sets the
+    attribute compiles: gymnasium's v4 HalfCheetah does, so every command that built a HalfCheetah
+    env printed it. The model compiles as before (the attribute still applies); only the line goes.
+    """
+    fd = 2  # the process's stderr, where C writes, whatever object sys.stderr is at the moment
+    if sys.__stderr__ is not None:
+        sys.__stderr__.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as capture:
+        os.dup2(capture.fileno(), fd)
+        try:
+            yield
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            capture.seek(0)
+            kept, skip_blank = [], False
+            for line in capture.read().splitlines(keepends=True):
+                if line.startswith(_SETTOTALMASS_WARNING):
+                    skip_blank = True  # MuJoCo follows it with an empty line
+                    continue
+                if not (skip_blank and not line.strip()):
+                    kept.append(line)
+                skip_blank = False
+            if kept:
+                os.write(fd, b"".join(kept))
+
+
 def _build_mamujoco(spec: TaskSpec, physics: str = "mujoco-2.3"):
     # Imported lazily: gymnasium_robotics import is slow, and on import it prints a notice about its
     # Adroit envs (which MOSDB does not use) to stderr: every command that built an env showed it.
@@ -81,7 +119,8 @@ def _build_mamujoco(spec: TaskSpec, physics: str = "mujoco-2.3"):
         from gymnasium_robotics.envs.multiagent_mujoco.mujoco_multi import MultiAgentMujocoEnv
 
         # v4 models: Safety-Gymnasium's global-state dims (v5 Ant adds contact forces, v5 Humanoid drops rows).
-        mujoco_env = gymnasium.make(f"{spec.scenario}-v4").unwrapped
+        with _without_settotalmass_warning():
+            mujoco_env = gymnasium.make(f"{spec.scenario}-v4").unwrapped
         if physics == "mujoco-2.3":
             legacy_contact_margins(mujoco_env.model)
         kwargs = {}
