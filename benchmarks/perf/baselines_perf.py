@@ -6,9 +6,12 @@ a warm-up). CDT is also timed against a re-creation of OSRL's ``CDTTrainer.train
 same model and batches (``nn.MultiheadAttention`` with causal and key-padding masks, ``nn.Dropout``,
 ``torch.distributions.Normal`` with boolean-mask means, the cost-accuracy and zero-weight state-loss
 terms, default AdamW and grad clipping, ``LambdaLR``, the ``.item()`` calls), in interleaved rounds
-alternating step by step so that load on the machine hits both alike (wall and CPU time). Target: CDT step <= 0.6x OSRL's.
+alternating step by step so that load on the machine hits both alike (wall and CPU time). Target
+(speed issue): CDT step <= 0.4x OSRL's. ``--bf16`` adds a third contender, our CDT step under CPU
+bfloat16 autocast (``bench --bf16``; AMX/AVX-512-BF16 matmuls where the CPU has them), with the
+largest relative difference of its losses from the fp32 step on the same batches and weights.
 
-    python -m benchmarks.perf.baselines_perf [--steps 30] [--threads 2] [--algos cdt ...] [--json out.json]
+    python -m benchmarks.perf.baselines_perf [--steps 30] [--threads 2] [--algos cdt ...] [--bf16] [--json out.json]
 
 On a machine other jobs share, set OMP_WAIT_POLICY=PASSIVE (before Python starts): with spinning
 OpenMP threads and a busy core, a 2-thread step can take 10-100x longer, for both contenders.
@@ -101,6 +104,30 @@ def _interleaved(steps: dict, batches) -> dict[str, tuple[list[float], list[floa
     return out
 
 
+def _bf16_step(algo: CDT):
+    """Our CDT ``update`` under CPU bfloat16 autocast, on a copy of the algorithm (its own weights and
+    optimizer)."""
+    algo = copy.deepcopy(algo)
+
+    def step(batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return algo.update(batch)
+    return step
+
+
+def _bf16_loss_gap(algo: CDT, batches) -> float:
+    """Largest relative gap between the losses of fp32 and bf16 training from the same weights on the
+    same batches with the same dropout draws (torch's generator reseeded before each step)."""
+    fp32, bf16 = copy.deepcopy(algo), _bf16_step(algo)
+    gap = 0.0
+    for k, batch in enumerate(batches):
+        torch.manual_seed(k)
+        a = fp32.update(batch)["loss"]
+        torch.manual_seed(k)
+        gap = max(gap, abs(bf16(batch)["loss"] - a) / abs(a))
+    return gap
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="2x3HalfCheetah")
@@ -109,6 +136,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--algos", nargs="*", default=list(ALGORITHMS))
+    parser.add_argument("--bf16", action="store_true", help="also time our CDT step under bfloat16 autocast")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args(argv)
 
@@ -136,6 +164,9 @@ def main(argv: list[str] | None = None) -> dict:
             if name == "cdt":
                 reference = OSRLReferenceStep(copy.deepcopy(algo))
                 steps = {"ours": algo.update, "osrl": reference}
+                if args.bf16:
+                    gap = _bf16_loss_gap(algo, batches)
+                    steps["bf16"] = _bf16_step(algo)
                 _interleaved(steps, batches[: args.warmup])
                 timed = _interleaved(steps, batches[args.warmup:])
                 (ours, ours_cpu), (osrl, osrl_cpu) = timed["ours"], timed["osrl"]
@@ -143,7 +174,13 @@ def main(argv: list[str] | None = None) -> dict:
                 cpu, ref_cpu = statistics.median(ours_cpu), statistics.median(osrl_cpu)
                 results["cdt_vs_osrl"] = {"ours_ms": 1e3 * med, "osrl_ms": 1e3 * ref_med, "ratio": med / ref_med,
                                           "ours_cpu_ms": 1e3 * cpu, "osrl_cpu_ms": 1e3 * ref_cpu,
-                                          "cpu_ratio": cpu / ref_cpu, "target_ratio": 0.6, "steps_timed": len(ours)}
+                                          "cpu_ratio": cpu / ref_cpu, "target_ratio": 0.4, "steps_timed": len(ours)}
+                if args.bf16:
+                    wall, cpu_times = timed["bf16"]
+                    results["cdt_vs_osrl"].update(
+                        bf16_ms=1e3 * statistics.median(wall), bf16_ratio=statistics.median(wall) / ref_med,
+                        bf16_cpu_ratio=statistics.median(cpu_times) / ref_cpu, bf16_max_relative_loss_gap=gap,
+                        bf16_gap_steps=len(batches))
             else:
                 times = _time(algo.update, batches)[0][args.warmup:]
                 med = statistics.median(times)
@@ -153,7 +190,11 @@ def main(argv: list[str] | None = None) -> dict:
         r = results["cdt_vs_osrl"]
         print(f"CDT step {r['ours_ms']:.1f} ms vs OSRL's {r['osrl_ms']:.1f} ms: {r['ratio']:.2f}x wall, "
               f"{r['ours_cpu_ms']:.1f} vs {r['osrl_cpu_ms']:.1f} ms CPU: {r['cpu_ratio']:.2f}x "
-              f"(target <= 0.6x; medians of {r['steps_timed']} steps each, alternating)")
+              f"(target <= 0.4x; medians of {r['steps_timed']} steps each, alternating)")
+        if "bf16_ms" in r:
+            print(f"CDT step under bf16 autocast {r['bf16_ms']:.1f} ms: {r['bf16_ratio']:.2f}x OSRL's wall, "
+                  f"{r['bf16_cpu_ratio']:.2f}x CPU; its losses differ from fp32's by up to "
+                  f"{100 * r['bf16_max_relative_loss_gap']:.2f}% over {r['bf16_gap_steps']} steps (same weights, batches, dropout)")
     results["load_average"] = [load_before, os.getloadavg()[0]]
     print(f"1-min load average before/after: {load_before:.2f} / {os.getloadavg()[0]:.2f}")
     if args.json:

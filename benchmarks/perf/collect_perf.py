@@ -133,18 +133,25 @@ def main(argv: list[str] | None = None) -> list[dict]:
             steps = chunks * args.chunk * args.num_envs
             rates = {key: steps / value for key, value in spent.items()}
             per_iteration = spent["rollout"] / (chunks * args.chunk / args.steps_per_env)
+            updates: dict[str, float] = {}
             for algo in ("mappo-lag", "macpo"):
                 for faithful in (False, True):
                     key = f"{algo}{'-faithful' if faithful else ''}"
                     update = min(_update_seconds(task, algo, faithful, args.num_envs, args.steps_per_env,
                                                  Path(tmp) / f"{task}-{key}-{r}") for r in range(args.repeats))
                     rates[key] = args.num_envs * args.steps_per_env / (per_iteration + update)
-            rows.append({"task": task, **{k: round(v, 1) for k, v in rates.items()}})
+                    updates[key] = update
+            rows.append({"task": task, **{k: round(v, 1) for k, v in rates.items()},
+                         "update_s": {k: round(v, 3) for k, v in updates.items()}})
             cells = "".join(f"{rates[k]:>7,.0f} {rates[k] / rates['raw']:.2f}" for k in
                             ("mappo-lag", "mappo-lag-faithful", "macpo", "macpo-faithful"))
             print(f"{task:<16}{rates['raw_uniform']:>12,.0f}{rates['raw']:>11,.0f}{rates['rollout']:>9,.0f}"
                   f"{rates['rollout'] / rates['raw']:>7.2f}   {cells}", flush=True)
     print(f"(SafePO as shipped, MAPPO-L on 2x4Ant, end to end: ~{SAFEPO_ANT_MAPPO_L} steps/s wall)")
+    per = args.num_envs * args.steps_per_env
+    print(f"\nCPU seconds of one iteration's update ({per:,} env steps), best of {args.repeats}:")
+    for row in rows:
+        print(f"{row['task']:<16}" + "".join(f"{key:>20} {value:.2f}" for key, value in row["update_s"].items()))
     return rows
 
 

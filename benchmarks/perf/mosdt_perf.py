@@ -13,7 +13,10 @@ Execution: ms per ``act`` call in one environment, with the key/value cache and 
 the environment in one batched call; CDT's joint ``act`` for comparison. The paper's 4090D figures:
 training step MOSDT 11.3 / CDT 6.1 ms (2x3HalfCheetah), 26.4 / 6.3 ms (6x1HalfCheetah); execution
 0.54 / 0.75 ms and 0.71 / 0.76 ms. Targets (issue 6): MOSDT step <= 1.0x CDT, and the 6-agent
-MOSDT step <= 1.5x the 2-agent one.
+MOSDT step <= 1.5x the 2-agent one; the speed issue asks <= 2x. The block-work column says why the
+latter is out of reach with the paper's layer split: 6x1HalfCheetah runs 6 agents x 2 student layers
+where 2x3HalfCheetah runs 2 x 1, about 3.6x the transformer work, and a CPU step follows the work.
+``--bf16`` adds the same steps under CPU bfloat16 autocast (``bench --bf16``).
 
 Run: ``python -m benchmarks.perf mosdt_perf`` or ``python -m benchmarks.perf.mosdt_perf [--rounds N]``.
 """
@@ -21,6 +24,7 @@ Run: ``python -m benchmarks.perf mosdt_perf`` or ``python -m benchmarks.perf.mos
 from __future__ import annotations
 
 import argparse
+import copy
 import tempfile
 import time
 from pathlib import Path
@@ -58,12 +62,17 @@ def _stats(values: list[float]) -> dict[str, float]:
     return {"best": float(np.min(values)), "median": float(np.median(values))}
 
 
-def _training(mosdt, cdt, rounds: int, warmup: int, seed: int) -> dict[str, dict[str, float]]:
+def _training(mosdt, cdt, rounds: int, warmup: int, seed: int, bf16: bool = False) -> dict[str, dict[str, float]]:
+    """Median and best ms of ``update`` for both; ``bf16``: under CPU bfloat16 autocast (``bench --bf16``)."""
     rng = np.random.default_rng(seed)
     batches = [(mosdt.sample(rng), cdt.sample(rng)) for _ in range(rounds + warmup)]
     times = {"mosdt": [], "cdt": []}
+
+    def update(algo, batch):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            algo.update(batch)
     for r, (bm, bc) in enumerate(batches):
-        tm, tc = _cpu_ms(lambda bm=bm: mosdt.update(bm)), _cpu_ms(lambda bc=bc: cdt.update(bc))
+        tm, tc = _cpu_ms(lambda bm=bm: update(mosdt, bm)), _cpu_ms(lambda bc=bc: update(cdt, bc))
         if r >= warmup:
             times["mosdt"].append(tm)
             times["cdt"].append(tc)
@@ -106,6 +115,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--episodes", type=int, default=3, help="episodes in each task's demo shard")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bf16", action="store_true", help="also time both training steps under bfloat16 autocast")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rows = []
@@ -117,9 +127,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
             mosdt = MOSDTAlgorithm(MOSDTConfig(seed=args.seed), spec, dataset)
             cdt = CDT(CDTConfig(seed=args.seed), spec, dataset)
             work_mosdt, work_cdt = _block_tokens(mosdt, cdt)
-            rows.append({"task": name, "agents": spec.num_agents, "work_ratio": work_mosdt / work_cdt,
-                         "step": _training(mosdt, cdt, args.rounds, args.warmup, args.seed),
-                         "act": _execution(mosdt, cdt, dataset, args.calls, 20)})
+            row = {"task": name, "agents": spec.num_agents, "work_ratio": work_mosdt / work_cdt,
+                   "step": _training(mosdt, cdt, args.rounds, args.warmup, args.seed),
+                   "act": _execution(mosdt, cdt, dataset, args.calls, 20)}
+            if args.bf16:  # on copies, so the fp32 figures above are of the untouched models
+                row["step_bf16"] = _training(copy.deepcopy(mosdt), copy.deepcopy(cdt), args.rounds, args.warmup,
+                                             args.seed, bf16=True)
+            rows.append(row)
     both = lambda d, f: f"{d['best']:{f}} ({d['median']:{f}})"  # noqa: E731
     print(f"training step, batch 64, ms of CPU time on {args.threads} thread(s): best (median) of {args.rounds}")
     print(f"{'task':<16}{'MOSDT':>16}{'CDT':>16}{'MOSDT/CDT':>14}{'block work MOSDT/CDT':>22}")
@@ -128,11 +142,19 @@ def main(argv: list[str] | None = None) -> list[dict]:
         ratio = {key: m[key] / c[key] for key in m}
         print(f"{row['task']:<16}{both(m, '.1f'):>16}{both(c, '.1f'):>16}{both(ratio, '.2f'):>14}"
               f"{row['work_ratio']:>22.2f}")
+        if "step_bf16" in row:
+            m, c = row["step_bf16"]["mosdt"], row["step_bf16"]["cdt"]
+            print(f"{row['task'] + ' bf16':<16}{both(m, '.1f'):>16}{both(c, '.1f'):>16}"
+                  f"{both({key: m[key] / c[key] for key in m}, '.2f'):>14}")
     if len(rows) == 2:
-        (a, b), step = rows, lambda row, algo: row["step"][algo]
-        scale = {algo: {key: step(b, algo)[key] / step(a, algo)[key] for key in ("best", "median")}
-                 for algo in ("mosdt", "cdt")}
-        print(f"{b['task']} / {a['task']} step: MOSDT {both(scale['mosdt'], '.2f')}, CDT {both(scale['cdt'], '.2f')}")
+        a, b = rows
+        for key in ("step", "step_bf16"):
+            if key not in a:
+                continue
+            scale = {algo: {stat: b[key][algo][stat] / a[key][algo][stat] for stat in ("best", "median")}
+                     for algo in ("mosdt", "cdt")}
+            print(f"{b['task']} / {a['task']} step{' (bf16)' if key == 'step_bf16' else ''}: "
+                  f"MOSDT {both(scale['mosdt'], '.2f')}, CDT {both(scale['cdt'], '.2f')}")
     print(f"\nexecution, ms per act call in one environment: best (median) of {args.calls}")
     names = {"agent_cache": "agent, cache", "agent_no_cache": "agent, no cache", "all_cache": "all, cache",
              "all_no_cache": "all, no cache", "cdt": "CDT joint"}

@@ -113,7 +113,9 @@ class TransformerBlock(nn.Module):
             bias = torch.zeros(allowed.shape, dtype=q.dtype, device=q.device).masked_fill_(~allowed, float("-inf"))
             scores = torch.baddbmm(bias.expand(B * H, T, S) if bias.dim() == 2 else bias.expand(B, H, T, S)
                                    .reshape(B * H, T, S), q.reshape(B * H, T, d), k.reshape(B * H, S, d).transpose(1, 2))
-            weights = torch.softmax(scores.view(B, H, T, S), dim=-1)
+            # In float32 whatever the scores' dtype: a no-op in fp32, and under CPU bf16 autocast the
+            # bf16 softmax kernel and its backward cost 3-5x the float32 ones (MOSDT step: 10% of it).
+            weights = torch.softmax(scores.view(B, H, T, S), dim=-1, dtype=torch.float32)
             out = torch.matmul(weights * keep_mask(weights, self.attention_dropout), v)
             w = w * (out_scale / (1.0 - self.attention_dropout))
         else:
