@@ -142,8 +142,22 @@ class Manifest:
 
     @classmethod
     def read(cls, path: Path) -> Manifest:
-        """Read a manifest file; raises :class:`ManifestError`."""
+        """Read a manifest file; raises :class:`ManifestError` (also for one over ``MAX_MANIFEST_BYTES``)."""
+        size = Path(path).stat().st_size
+        if size > MAX_MANIFEST_BYTES:
+            raise ManifestError(too_large_message(size))
         return cls.from_json(Path(path).read_bytes())
+
+
+MAX_MANIFEST_BYTES = 64 * 2**20
+"""The largest manifest read. An entry costs ~0.5 kB per file, so 64 MiB lists ~100,000 shards, tens
+of times the paper's full grid; a bigger "manifest" is a wrong or hostile file, and is not read whole."""
+
+
+def too_large_message(size: int | None) -> str:
+    got = "more than that" if size is None else f"{size / 2**20:.0f} MiB"
+    return (f"manifest is larger than {MAX_MANIFEST_BYTES // 2**20} MiB ({got}); a real one lists a few "
+            "hundred kB per thousand shards, so this is not a MOSDB manifest")
 
 
 def check_relative_path(text: Any, what: str = "path") -> PurePosixPath:

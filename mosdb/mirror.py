@@ -29,12 +29,14 @@ from tqdm.auto import tqdm
 from mosdb import __version__
 from mosdb.manifest import (
     MANIFEST_NAME,
+    MAX_MANIFEST_BYTES,
     SHARD_SUFFIXES,
     DatasetEntry,
     FileEntry,
     Manifest,
     ManifestError,
     sha256_file,
+    too_large_message,
 )
 from mosdb.names import DatasetName, InvalidNameError
 from mosdb.paths import datasets_dir
@@ -147,7 +149,7 @@ def fetch_manifest(
 
 def _read_manifest(base: str, transport: _Transport, retry: RetryPolicy) -> Manifest:
     url = f"{base}/{MANIFEST_NAME}"
-    data = _with_retries(retry, f"fetching {url}", lambda: transport.read(url))
+    data = _with_retries(retry, f"fetching {url}", lambda: transport.read(url, limit=MAX_MANIFEST_BYTES))
     try:
         return Manifest.from_json(data)
     except ManifestError as exc:
@@ -388,11 +390,17 @@ class _Transport:
             self._session.headers["User-Agent"] = f"mosdb/{__version__}"
         return self._session
 
-    def read(self, url: str) -> bytes:
-        """The whole body at ``url``."""
+    def read(self, url: str, limit: int | None = None) -> bytes:
+        """The whole body at ``url``; with ``limit``, a :class:`MirrorError` once it passes that many bytes."""
         start, chunks, close = self.open(url, 0)
         try:
-            return b"".join(chunks)
+            body, size = [], 0
+            for chunk in chunks:
+                size += len(chunk)
+                if limit is not None and size > limit:
+                    raise MirrorError(f"{url}: {too_large_message(None)}")
+                body.append(chunk)
+            return b"".join(body)
         finally:
             close()
 

@@ -570,3 +570,25 @@ def test_commands_are_registered() -> None:
     from mosdb.cli.main import cli
 
     assert {"download", "manifest"} <= set(cli.commands)
+
+
+def test_an_oversized_manifest_is_refused_without_being_read_whole(tmp_path: Path, monkeypatch) -> None:
+    import mosdb.manifest as manifest_module
+
+    monkeypatch.setattr(manifest_module, "MAX_MANIFEST_BYTES", 1024)
+    monkeypatch.setattr(mirror, "MAX_MANIFEST_BYTES", 1024)
+    big = tmp_path / "site"
+    big.mkdir()
+    (big / "manifest.json").write_bytes(b'{"version": 1, "datasets": [' + b" " * 4096 + b"]}")
+    with pytest.raises(ManifestError, match="larger than 0 MiB"):
+        Manifest.read(big / "manifest.json")
+    read = []
+    real_open = mirror._Transport.open
+
+    def counting_open(self, url, offset):
+        start, chunks, close = real_open(self, url, offset)
+        return start, (read.append(len(c)) or c for c in chunks), close
+    monkeypatch.setattr(mirror._Transport, "open", counting_open)
+    with pytest.raises(mirror.MirrorError, match="not a MOSDB manifest"):
+        mirror.fetch_manifest(big.as_uri())
+    assert sum(read) <= 1024 + max(read)  # it stopped at the first chunk past the limit
