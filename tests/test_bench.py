@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -251,3 +252,18 @@ def test_bad_overrides_are_refused_before_anything_starts(swimmer_shard, tmp_pat
     with pytest.raises(ValueError, match=message):
         run_bench(_config(swimmer_shard, tmp_path / "run", overrides=overrides))
     assert not (tmp_path / "run").exists()
+
+
+def test_several_cost_limits_run_one_benchmark_each(swimmer_shard, tmp_path):
+    args = ["bench", "--algo", "bc-all", "--task", "2x1Swimmer", "--dataset", str(swimmer_shard), "--seeds", "0",
+            "--steps", "20", "--eval-every", "10", "--eval-episodes", "1", "--out", str(tmp_path), "--quiet",
+            "--no-report"]
+    result = CliRunner().invoke(cli, [*args, "--cost-limit", "25,30"])
+    assert result.exit_code == 0, result.output
+    for limit in (25, 30):
+        bench_json = json.loads((tmp_path / f"limit-{limit}" / "bench.json").read_text())
+        assert bench_json["latest"]["cost_limit"] == limit
+        assert (tmp_path / f"limit-{limit}" / "2x1Swimmer" / "bc-all" / "seed0" / "done.json").exists()
+    for bad, message in (("25,25", "given twice"), ("25,-1", "positive"), (",", "comma-separated list")):
+        refused = CliRunner().invoke(cli, [*args, "--cost-limit", bad])
+        assert refused.exit_code == 2 and message in refused.output, refused.output

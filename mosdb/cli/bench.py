@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
+
+from mosdb.cli.lists import comma_list
 
 
 def _csv(value: str) -> list[str]:
@@ -25,7 +28,9 @@ def _csv(value: str) -> list[str]:
               help="Update (gradient) steps per cell; collect's --steps counts environment steps.")
 @click.option("--eval-every", type=int, default=2500, help="Steps between evaluations.")
 @click.option("--eval-episodes", type=int, default=10, help="Episodes per evaluation.")
-@click.option("--cost-limit", type=float, default=25.0, help="Cost threshold.")
+@click.option("--cost-limit", default="25", show_default=True,
+              help="Cost threshold(s), comma-separated as in collect; several run one benchmark per limit, "
+                   "each in OUT/limit-<d>/.")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="Run folder [default: $MOSDB_HOME/bench].")
 @click.option("--workers", type=int, default=1, help="Cells run at once (local process pool).")
 @click.option("--backend", type=click.Choice(["local", "ray"]), default="local", help="Where cells run.")
@@ -54,8 +59,7 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
           ray_address, torch_threads, num_cpus, num_gpus, device, bf16, overrides, retries, force, dry_run,
           make_report, quiet, as_json) -> None:
     """Train and evaluate every (task, algorithm, seed) cell; rerunning resumes unfinished cells."""
-    from benchmarks.runner import BenchConfig, outcomes_json, run_bench
-    from mosdb.envs.registry import UnknownTaskError
+    from benchmarks.runner import BenchConfig
     from mosdb.overrides import parse_pairs
     from mosdb.paths import mosdb_home
 
@@ -67,24 +71,47 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
         seed_list = [int(s) for s in _csv(seeds)]
     except ValueError:
         raise click.BadParameter(f"seeds must be integers, got {seeds!r}", param_hint="--seeds") from None
-    config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
-                         eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=cost_limit,
-                         out=str(out or mosdb_home() / "bench"), workers=workers, backend=backend,
-                         ray_address=ray_address, torch_threads=torch_threads,
-                         num_cpus=float(torch_threads if num_cpus is None else num_cpus), num_gpus=num_gpus,
-                         device=device, bf16=bf16, overrides=override_map, retries=retries,
-                         progress=not quiet and not as_json,
-                         force=force)
-    if dry_run:
-        _dry_run(config, as_json)
-        return
+    limits = comma_list(cost_limit, float, "--cost-limit")
+    if len(set(limits)) != len(limits):
+        raise click.BadParameter(f"a cost limit is given twice in {cost_limit!r}", param_hint="--cost-limit")
+    bad = [limit for limit in limits if not (math.isfinite(limit) and limit > 0)]
+    if bad:
+        raise click.BadParameter(f"cost limits must be positive numbers, got {bad[0]:g}", param_hint="--cost-limit")
+    base = Path(out or mosdb_home() / "bench")
+    outcomes = []
+    for limit in limits:
+        config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
+                             eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=limit,
+                             out=str(base if len(limits) == 1 else base / f"limit-{limit:g}"), workers=workers,
+                             backend=backend, ray_address=ray_address, torch_threads=torch_threads,
+                             num_cpus=float(torch_threads if num_cpus is None else num_cpus), num_gpus=num_gpus,
+                             device=device, bf16=bf16, overrides=override_map, retries=retries,
+                             progress=not quiet and not as_json, force=force)
+        if len(limits) > 1 and not as_json:
+            click.echo(f"== cost limit {limit:g}: {config.out}")
+        if dry_run:
+            _dry_run(config, as_json)
+        else:
+            outcomes += _run(config, make_report, as_json)
+    if as_json and not dry_run:
+        from benchmarks.runner import outcomes_json
+
+        click.echo(outcomes_json(outcomes))
+    failed = [o for o in outcomes if o.status == "failed"]
+    if failed:
+        raise click.ClickException(f"{len(failed)} of {len(outcomes)} cells failed; see error.txt in each")
+
+
+def _run(config, make_report: bool, as_json: bool) -> list:
+    """One grid (one cost limit): its cells' outcomes, echoed unless ``as_json``, then its report."""
+    from benchmarks.runner import run_bench
+    from mosdb.envs.registry import UnknownTaskError
+
     try:
         outcomes = run_bench(config)
     except (ValueError, UnknownTaskError, RuntimeError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from None
-    if as_json:
-        click.echo(outcomes_json(outcomes))
-    else:
+    if not as_json:
         for outcome in outcomes:
             click.echo(f"{outcome.status:>9}  {outcome.label}  {outcome.message}")
     if make_report and any(o.status != "failed" for o in outcomes):
@@ -96,9 +123,7 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
             raise click.ClickException(f"the cells ran, but the report failed: {error}") from None
         if not as_json:
             click.echo(f"report: {written[0].parent}")
-    failed = [o for o in outcomes if o.status == "failed"]
-    if failed:
-        raise click.ClickException(f"{len(failed)} of {len(outcomes)} cells failed; see error.txt in each")
+    return outcomes
 
 
 def _dry_run(config, as_json: bool) -> None:

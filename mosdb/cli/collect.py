@@ -11,15 +11,7 @@ import math
 
 import click
 
-
-def _split(text: str, kind=str) -> list:
-    items = [t.strip() for t in str(text).split(",") if t.strip()]
-    if not items:
-        raise click.BadParameter(f"expected a value or a comma-separated list, got {text!r}")
-    try:
-        return [kind(t) for t in items]
-    except ValueError as exc:
-        raise click.BadParameter(str(exc)) from exc
+from mosdb.cli.lists import comma_list
 
 
 def _overrides(pairs: tuple[str, ...]) -> dict[str, str]:
@@ -70,17 +62,17 @@ def collect(task, algo, cost_limit, steps, seed, out, resume, workers, backend, 
     from mosdb.paths import mosdb_home
 
     try:
-        tasks = [get_task(t).name for t in _split(task)]
+        tasks = [get_task(t).name for t in comma_list(task)]
     except UnknownTaskError as exc:
         raise click.BadParameter(str(exc), param_hint="--task") from None
-    limits = _split(cost_limit, float)
+    limits = comma_list(cost_limit, float)
     if not all(math.isfinite(c) and c >= 0 for c in limits):
         raise click.BadParameter(f"cost limits must be finite numbers >= 0, got {cost_limit!r}", param_hint="--cost-limit")
-    seeds = _split(seed, int)
+    seeds = comma_list(seed, int)
     if any(s < 0 for s in seeds):
         raise click.BadParameter(f"seeds must be integers >= 0, got {seed!r}", param_hint="--seed")
     try:
-        jobs = expand(tasks, _split(algo), limits, seeds,
+        jobs = expand(tasks, comma_list(algo), limits, seeds,
                       out if out is not None else mosdb_home() / "collect", faithful=faithful,
                       overrides=_overrides(overrides), resume=resume, total_steps=steps, num_envs=num_envs,
                       rollout_length=rollout_length, snapshot_every=snapshot_every,

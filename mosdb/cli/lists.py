@@ -1,0 +1,16 @@
+"""Comma-separated option values, parsed one way for every command (``--cost-limit 25,15,5``)."""
+
+from __future__ import annotations
+
+import click
+
+
+def comma_list(text: str, kind=str, param_hint: str | None = None) -> list:
+    """The items of ``text`` converted by ``kind``; a usage error for an empty list or a bad item."""
+    items = [t.strip() for t in str(text).split(",") if t.strip()]
+    if not items:
+        raise click.BadParameter(f"expected a value or a comma-separated list, got {text!r}", param_hint=param_hint)
+    try:
+        return [kind(t) for t in items]
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint=param_hint) from exc
