@@ -25,3 +25,12 @@ def test_mosdt_perf_adds_bf16_rows():
     for key in ("step", "step_bf16"):
         assert set(row[key]) == {"mosdt", "cdt"}
         assert all(math.isfinite(v) and v > 0 for stats in row[key].values() for v in stats.values())
+
+
+def test_the_perf_runner_refuses_a_module_it_does_not_run():
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "benchmarks.perf", "gpu_perf"], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert "valid: env_perf" in result.stderr and "python -m benchmarks.perf.gpu_perf" in result.stderr

@@ -15,6 +15,12 @@ MODULES = ["env_perf", "goal_perf", "data_perf", "collect_perf", "baselines_perf
 
 def main() -> None:
     only = sys.argv[1:]
+    unknown = [name for name in only if name not in MODULES]
+    if unknown:
+        hint = ("gpu_perf is left out of `make perf` (it is sized for a GPU): run "
+                "`python -m benchmarks.perf.gpu_perf --device cuda`" if "gpu_perf" in unknown else
+                "module options: `python -m benchmarks.perf.<module> --help`")
+        sys.exit(f"unknown benchmark module(s) {', '.join(unknown)}; valid: {', '.join(MODULES)}. {hint}")
     for name in MODULES:
         if only and name not in only:
             continue
