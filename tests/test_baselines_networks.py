@@ -92,6 +92,20 @@ def test_dropout_keeps_the_expected_fraction_and_scales():
     assert dropout(x, 0.1, training=False) is x
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16, torch.float16])
+@pytest.mark.parametrize("p", [0.1, 0.5])
+def test_keep_mask_keeps_one_minus_p_in_every_dtype(dtype, p):
+    from mosdb.offline.transformer import keep_mask
+
+    torch.manual_seed(0)
+    mask = keep_mask(torch.empty(400_001, dtype=dtype), p)  # odd size: the last draw word is partly used
+    assert mask.dtype == dtype and set(mask.unique().tolist()) == {0.0, 1.0}
+    # 400k Bernoulli(1 - p) draws: the kept fraction is within 5 standard deviations of 1 - p
+    assert abs(mask.float().mean().item() - (1 - p)) < 5 * (p * (1 - p) / 400_001) ** 0.5
+    halves = mask[: 200_000].float().mean() - mask[200_000 : 400_000].float().mean()
+    assert abs(halves.item()) < 0.01  # no position-dependent pattern from reusing words
+
+
 def test_soft_update():
     a, b = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
     expected = 0.25 * b.weight.detach() + 0.75 * a.weight.detach()

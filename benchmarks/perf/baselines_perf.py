@@ -117,7 +117,8 @@ def _bf16_step(algo: CDT):
 
 def _bf16_loss_gap(algo: CDT, batches) -> float:
     """Largest relative gap between the losses of fp32 and bf16 training from the same weights on the
-    same batches with the same dropout draws (torch's generator reseeded before each step)."""
+    same batches, torch's generator reseeded alike before each step (bf16 dropout masks read 16-bit
+    draws of it, fp32 ones 32-bit draws, so the masks differ)."""
     fp32, bf16 = copy.deepcopy(algo), _bf16_step(algo)
     gap = 0.0
     for k, batch in enumerate(batches):
@@ -194,7 +195,7 @@ def main(argv: list[str] | None = None) -> dict:
         if "bf16_ms" in r:
             print(f"CDT step under bf16 autocast {r['bf16_ms']:.1f} ms: {r['bf16_ratio']:.2f}x OSRL's wall, "
                   f"{r['bf16_cpu_ratio']:.2f}x CPU; its losses differ from fp32's by up to "
-                  f"{100 * r['bf16_max_relative_loss_gap']:.2f}% over {r['bf16_gap_steps']} steps (same weights, batches, dropout)")
+                  f"{100 * r['bf16_max_relative_loss_gap']:.2f}% over {r['bf16_gap_steps']} steps (same weights, batches, generator seeds)")
     results["load_average"] = [load_before, os.getloadavg()[0]]
     print(f"1-min load average before/after: {load_before:.2f} / {os.getloadavg()[0]:.2f}")
     if args.json:

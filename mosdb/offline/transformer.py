@@ -19,7 +19,7 @@ _INT32_SPAN = 2.0**32
 
 def keep_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     """A 0/1 tensor shaped and typed like ``like``: 1 where dropout keeps (probability ``1 - p`` up
-    to 2**-32), else 0.
+    to 2**-32, or 2**-16 for a bfloat16 or float16 ``like``, which draws half the random bits), else 0.
 
     ``F.dropout`` draws its mask with ``bernoulli_``, which on CPU costs about twice as much as
     drawing raw 64-bit words; the OSRL CDT step spends a quarter of its time there. Each element is
@@ -28,8 +28,11 @@ def keep_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     ``grad * mask`` (backward) need no dtype conversion (a bool mask costs one per use).
     """
     n = like.numel()
-    words = torch.empty((n + 1) // 2, dtype=torch.int64, device=like.device).random_(-(2**63), None)
     keep = torch.empty(like.shape, dtype=like.dtype, device=like.device)
+    if like.dtype in (torch.bfloat16, torch.float16):  # 16-bit draws: p exact to 2**-16, below their rounding
+        words = torch.empty((n + 3) // 4, dtype=torch.int64, device=like.device).random_(-(2**63), None)
+        return torch.ge(words.view(torch.int16)[:n].view(like.shape), int(round(p * 2.0**16)) - 2**15, out=keep)
+    words = torch.empty((n + 1) // 2, dtype=torch.int64, device=like.device).random_(-(2**63), None)
     return torch.ge(words.view(torch.int32)[:n].view(like.shape), int(round(p * _INT32_SPAN)) - 2**31, out=keep)
 
 
@@ -115,7 +118,9 @@ class TransformerBlock(nn.Module):
                                    .reshape(B * H, T, S), q.reshape(B * H, T, d), k.reshape(B * H, S, d).transpose(1, 2))
             # In float32 whatever the scores' dtype: a no-op in fp32, and under CPU bf16 autocast the
             # bf16 softmax kernel and its backward cost 3-5x the float32 ones (MOSDT step: 10% of it).
-            weights = torch.softmax(scores.view(B, H, T, S), dim=-1, dtype=torch.float32)
+            # Back in v's dtype (bf16 under autocast): the mask, its product and the matmul's input
+            # are then half the bytes, and the matmul casts nothing.
+            weights = torch.softmax(scores.view(B, H, T, S), dim=-1, dtype=torch.float32).to(v.dtype)
             out = torch.matmul(weights * keep_mask(weights, self.attention_dropout), v)
             w = w * (out_scale / (1.0 - self.attention_dropout))
         else:
