@@ -18,9 +18,10 @@ import torch
 
 from baselines.cdt import CDT, CDTConfig
 from collectors.buffer import Rollout
-from collectors.runner import RunConfig, make_algorithm
+from collectors.recorder import EpisodeRecorder
+from collectors.runner import Collector, RunConfig, make_algorithm
 from collectors.sweep import algo_config
-from mosdb.data import build_demo_shard, open_dataset
+from mosdb.data import ShardWriter, build_demo_shard, open_dataset
 from mosdb.envs import get_task
 from mosdb.envs.vector import VectorVelocityEnv
 from mosdb.seeding import set_seed
@@ -46,32 +47,31 @@ def offline_losses(tmp: Path) -> dict[str, list[dict[str, float]]]:
     return out
 
 
-def collector_stats() -> dict[str, list[dict[str, float]]]:
-    """One update of MAPPO-L and MACPO (seed 0) on a 2-env, 64-step rollout of their fresh actors."""
+def collector_stats(tmp: Path) -> dict[str, list[dict[str, float]]]:
+    """One update of MAPPO-L and MACPO (seed 0) on a 2-env, 64-step rollout of their fresh actors,
+    collected by the collector's own rollout loop."""
     out = {}
     spec = get_task(TASK)
     for algo_name in ("mappo-lag", "macpo"):
         run = RunConfig(task=TASK, algo=algo_name, num_envs=2, rollout_length=64, eval_episodes=0)
+        collector = Collector(run, algo_config(algo_name), tmp / algo_name)
         rng = set_seed(0)
-        algo = make_algorithm(run, algo_config(algo_name), spec)
+        algo = make_algorithm(run, collector.algo_config, spec)
         env = VectorVelocityEnv(spec, 2, seed=0)
         obs, info = env.reset()
+        recorder = EpisodeRecorder(spec.action_dims)
+        recorder.begin(info)
         rollout = Rollout.empty(64, 2, spec.num_agents, spec.obs_dims[0], spec.state_dim, env.max_action_dim)
         rollout.obs[0], rollout.states[0] = obs, info["states"]
-        actors = algo.batched_actors()
-        for t in range(64):
-            actions = actors.act(rollout.obs[t], rng)
-            step = env.step(env.joint_actions(np.clip(actions, env.action_low, env.action_high)))
-            rollout.actions[t] = actions
-            rollout.rewards[t], rollout.costs[t], rollout.dones[t] = step.rewards, step.costs, step.done
-            rollout.obs[t + 1], rollout.states[t + 1] = step.observations, step.states
+        with ShardWriter(tmp / f"{algo_name}.h5", spec, collector.info) as writer:
+            collector.rollout_iteration(algo.batched_actors(), env, recorder, rollout, rng, 1, 0, writer)
         out[algo_name] = [algo.update(rollout)]
     return out
 
 
 def _all(tmp: Path) -> dict:
     torch.set_num_threads(1)
-    return {**offline_losses(tmp), **collector_stats()}
+    return {**offline_losses(tmp), **collector_stats(tmp)}
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,7 @@ from pathlib import Path
 
 import click
 
-from mosdb.cli.lists import comma_list
-
-
-def _csv(value: str) -> list[str]:
-    return [item.strip() for item in value.split(",") if item.strip()]
+from mosdb.cli.lists import comma_list, split_commas
 
 
 @click.command()
@@ -68,7 +64,7 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     except ValueError as error:
         raise click.BadParameter(str(error), param_hint="--set") from None
     try:
-        seed_list = [int(s) for s in _csv(seeds)]
+        seed_list = [int(s) for s in split_commas(seeds)]
     except ValueError:
         raise click.BadParameter(f"seeds must be integers, got {seeds!r}", param_hint="--seeds") from None
     limits = comma_list(cost_limit, float, "--cost-limit")
@@ -80,7 +76,7 @@ def bench(algos, tasks, dataset, seeds, steps, eval_every, eval_episodes, cost_l
     base = Path(out or mosdb_home() / "bench")
     outcomes = []
     for limit in limits:
-        config = BenchConfig(algos=_csv(algos), tasks=_csv(tasks), dataset=dataset, seeds=seed_list, steps=steps,
+        config = BenchConfig(algos=split_commas(algos), tasks=split_commas(tasks), dataset=dataset, seeds=seed_list, steps=steps,
                              eval_every=eval_every, eval_episodes=eval_episodes, cost_limit=limit,
                              out=str(base if len(limits) == 1 else base / f"limit-{limit:g}"), workers=workers,
                              backend=backend, ray_address=ray_address, torch_threads=torch_threads,
@@ -154,7 +150,7 @@ def report(run_dir: Path, formats: str, out: Path | None, no_plots: bool) -> Non
     from benchmarks.report import write_report
 
     try:
-        written = write_report(run_dir, out, tuple(_csv(formats)), plots=not no_plots)
+        written = write_report(run_dir, out, tuple(split_commas(formats)), plots=not no_plots)
     except (ValueError, FileNotFoundError) as error:
         raise click.ClickException(str(error)) from None
     click.echo(f"wrote {len(written)} files to {written[0].parent}")

@@ -5,9 +5,14 @@ from __future__ import annotations
 import click
 
 
+def split_commas(text: str) -> list[str]:
+    """The non-empty, stripped items of ``text`` (possibly none)."""
+    return [item.strip() for item in str(text).split(",") if item.strip()]
+
+
 def comma_list(text: str, kind=str, param_hint: str | None = None) -> list:
     """The items of ``text`` converted by ``kind``; a usage error for an empty list or a bad item."""
-    items = [t.strip() for t in str(text).split(",") if t.strip()]
+    items = split_commas(text)
     if not items:
         raise click.BadParameter(f"expected a value or a comma-separated list, got {text!r}", param_hint=param_hint)
     try:

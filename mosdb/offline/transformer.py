@@ -14,8 +14,6 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-_INT32_SPAN = 2.0**32
-
 
 def keep_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     """A 0/1 tensor shaped and typed like ``like``: 1 where dropout keeps (probability ``1 - p`` up
@@ -28,12 +26,13 @@ def keep_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     ``grad * mask`` (backward) need no dtype conversion (a bool mask costs one per use).
     """
     n = like.numel()
+    # 16-bit draws for 16-bit floats: p exact to 2**-16, below their own rounding.
+    bits, draw = (16, torch.int16) if like.dtype in (torch.bfloat16, torch.float16) else (32, torch.int32)
+    per_word = 64 // bits
+    words = torch.empty((n + per_word - 1) // per_word, dtype=torch.int64, device=like.device).random_(-(2**63), None)
     keep = torch.empty(like.shape, dtype=like.dtype, device=like.device)
-    if like.dtype in (torch.bfloat16, torch.float16):  # 16-bit draws: p exact to 2**-16, below their rounding
-        words = torch.empty((n + 3) // 4, dtype=torch.int64, device=like.device).random_(-(2**63), None)
-        return torch.ge(words.view(torch.int16)[:n].view(like.shape), int(round(p * 2.0**16)) - 2**15, out=keep)
-    words = torch.empty((n + 1) // 2, dtype=torch.int64, device=like.device).random_(-(2**63), None)
-    return torch.ge(words.view(torch.int32)[:n].view(like.shape), int(round(p * _INT32_SPAN)) - 2**31, out=keep)
+    threshold = int(round(p * 2.0**bits)) - 2 ** (bits - 1)
+    return torch.ge(words.view(draw)[:n].view(like.shape), threshold, out=keep)
 
 
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
