@@ -34,3 +34,12 @@ def test_the_perf_runner_refuses_a_module_it_does_not_run():
     result = subprocess.run([sys.executable, "-m", "benchmarks.perf", "gpu_perf"], capture_output=True, text=True)
     assert result.returncode == 1
     assert "valid: env_perf" in result.stderr and "python -m benchmarks.perf.gpu_perf" in result.stderr
+
+
+def test_speed_probes_print_each_breakdown(capsys):
+    from benchmarks.perf import speed_probes
+
+    speed_probes.main(["--sections", "cdt,writer", "--steps", "1"])
+    out = capsys.readouterr().out
+    assert "GFLOP" in out and "fp32:" in out and "bf16:" in out and "matmul" in out
+    assert "gzip on" in out and "gzip off" in out
